@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-from conftest import random_arm
 
+from conftest import random_arm
 from hydroftc.model.arm import SerialArm
 
 pin = pytest.importorskip("pinocchio")

@@ -30,8 +30,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple
 
-import numba as nb
 import numpy as np
+
+from .._jit import jit
 
 __all__ = ["ArmData", "ArmWork", "SerialArm", "make_arm_work"]
 
@@ -53,6 +54,8 @@ class ArmData(NamedTuple):
     active: np.ndarray
     q_locked: np.ndarray
     damping: np.ndarray
+    base_R: np.ndarray  # (3, 3) base orientation (leading locked links folded in)
+    base_p: np.ndarray  # (3,) base origin
 
 
 class ArmWork(NamedTuple):
@@ -87,31 +90,39 @@ def make_arm_work(N: int, n: int) -> ArmWork:
     )
 
 
-_jit = nb.njit(cache=True, fastmath=False, nogil=True)
 
 
-@_jit
+@jit
 def _cross(a0, a1, a2, b0, b1, b2):
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
-@_jit
+@jit
 def nb_kinematics(arm, q, wk):
     """Frame poses, COM positions and world inertias at joint angles ``q`` (n,)."""
-    N = arm.dh.shape[0]
+    dh = arm.dh
+    active = arm.active
+    q_locked = arm.q_locked
+    com = arm.com
+    inertia = arm.inertia
+    base_R = arm.base_R
+    base_p = arm.base_p
+    c_out = wk.c
+    Iw = wk.Iw
+    N = dh.shape[0]
     R = wk.R
     o = wk.o
     for r in range(3):
         for s in range(3):
-            R[0, r, s] = 1.0 if r == s else 0.0
-        o[0, r] = 0.0
+            R[0, r, s] = base_R[r, s]
+        o[0, r] = base_p[r]
     for i in range(N):
-        a = arm.dh[i, 0]
-        ca = np.cos(arm.dh[i, 1])
-        sa = np.sin(arm.dh[i, 1])
-        d = arm.dh[i, 2]
-        k = arm.active[i]
-        th = arm.dh[i, 3] + (q[k] if k >= 0 else arm.q_locked[i])
+        a = dh[i, 0]
+        ca = np.cos(dh[i, 1])
+        sa = np.sin(dh[i, 1])
+        d = dh[i, 2]
+        k = active[i]
+        th = dh[i, 3] + (q[k] if k >= 0 else q_locked[i])
         ct = np.cos(th)
         st = np.sin(th)
         # local transform A_i: rotation rows and translation
@@ -129,35 +140,39 @@ def nb_kinematics(arm, q, wk):
             o[i + 1, r] = o[i, r] + r0 * px + r1 * py + r2 * pz
         # COM and inertia in the base frame
         for r in range(3):
-            wk.c[i, r] = (
+            c_out[i, r] = (
                 o[i + 1, r]
-                + R[i + 1, r, 0] * arm.com[i, 0]
-                + R[i + 1, r, 1] * arm.com[i, 1]
-                + R[i + 1, r, 2] * arm.com[i, 2]
+                + R[i + 1, r, 0] * com[i, 0]
+                + R[i + 1, r, 1] * com[i, 1]
+                + R[i + 1, r, 2] * com[i, 2]
             )
         for r in range(3):
-            for s in range(3):
+            for s in range(r, 3):
                 acc = 0.0
                 for u in range(3):
                     ru = R[i + 1, r, u]
-                    if ru != 0.0:
-                        for v in range(3):
-                            acc += ru * arm.inertia[i, u, v] * R[i + 1, s, v]
-                wk.Iw[i, r, s] = acc
+                    for v in range(3):
+                        acc += ru * inertia[i, u, v] * R[i + 1, s, v]
+                Iw[i, r, s] = acc
+                Iw[i, s, r] = acc
 
 
-@_jit
+@jit
 def nb_rnea(arm, wk, qd, qdd, with_gravity, tau):
     """Inverse dynamics ``tau = M qdd + C qd + G`` (G only if ``with_gravity``), eq. (4).
 
     Requires `nb_kinematics` at the same q. Writes `tau` (n,). Damping is not included.
     """
     N = arm.dh.shape[0]
+    active = arm.active
+    mass = arm.mass
     R = wk.R
     o = wk.o
     w = wk.w
     dw = wk.dw
     a = wk.a
+    cpos = wk.c
+    I = wk.Iw
     gx = arm.gravity[0] if with_gravity else 0.0
     gy = arm.gravity[1] if with_gravity else 0.0
     gz = arm.gravity[2] if with_gravity else 0.0
@@ -171,7 +186,7 @@ def nb_rnea(arm, wk, qd, qdd, with_gravity, tau):
         zx = R[i, 0, 2]
         zy = R[i, 1, 2]
         zz = R[i, 2, 2]
-        k = arm.active[i]
+        k = active[i]
         v = qd[k] if k >= 0 else 0.0
         acc = qdd[k] if k >= 0 else 0.0
         wx = wpx + zx * v
@@ -202,10 +217,10 @@ def nb_rnea(arm, wk, qd, qdd, with_gravity, tau):
     fx = fy = fz = 0.0
     mx = my = mz = 0.0
     for i in range(N - 1, -1, -1):
-        m_i = arm.mass[i]
-        rcx = wk.c[i, 0] - o[i, 0]
-        rcy = wk.c[i, 1] - o[i, 1]
-        rcz = wk.c[i, 2] - o[i, 2]
+        m_i = mass[i]
+        rcx = cpos[i, 0] - o[i, 0]
+        rcy = cpos[i, 1] - o[i, 1]
+        rcz = cpos[i, 2] - o[i, 2]
         wx = w[i, 0]
         wy = w[i, 1]
         wz = w[i, 2]
@@ -221,7 +236,6 @@ def nb_rnea(arm, wk, qd, qdd, with_gravity, tau):
         Fx = m_i * acx
         Fy = m_i * acy
         Fz = m_i * acz
-        I = wk.Iw
         Iwx = I[i, 0, 0] * wx + I[i, 0, 1] * wy + I[i, 0, 2] * wz
         Iwy = I[i, 1, 0] * wx + I[i, 1, 1] * wy + I[i, 1, 2] * wz
         Iwz = I[i, 2, 0] * wx + I[i, 2, 1] * wy + I[i, 2, 2] * wz
@@ -241,12 +255,12 @@ def nb_rnea(arm, wk, qd, qdd, with_gravity, tau):
         fx = Fx + fx
         fy = Fy + fy
         fz = Fz + fz
-        k = arm.active[i]
+        k = active[i]
         if k >= 0:
             tau[k] = R[i, 0, 2] * mx + R[i, 1, 2] * my + R[i, 2, 2] * mz
 
 
-@_jit
+@jit
 def nb_mass_matrix(arm, wk, M):
     """Joint-space inertia ``M(q)`` (n, n), Property 2; needs `nb_kinematics`."""
     n = M.shape[0]
@@ -269,7 +283,7 @@ def nb_mass_matrix(arm, wk, M):
             M[k, j] = s
 
 
-@_jit
+@jit
 def nb_gravity(arm, wk, G):
     """Gravity torque ``G(q)`` (n,); needs `nb_kinematics`."""
     n = G.shape[0]
@@ -279,7 +293,7 @@ def nb_gravity(arm, wk, G):
     nb_rnea(arm, wk, zero, zero, True, G)
 
 
-@_jit
+@jit
 def nb_bias(arm, wk, qd, h):
     """``h = C(q, qd) qd + G(q)`` (n,); needs `nb_kinematics`."""
     n = h.shape[0]
@@ -289,7 +303,7 @@ def nb_bias(arm, wk, qd, h):
     nb_rnea(arm, wk, qd, zero, True, h)
 
 
-@_jit
+@jit
 def nb_coriolis(arm, wk, qd, C):
     """Christoffel-symbol Coriolis matrix ``C(q, qd)`` (n, n), Property 1.
 
@@ -319,7 +333,7 @@ def nb_coriolis(arm, wk, qd, C):
             C[k, j] = 0.5 * (C[k, j] - h1[k])
 
 
-@_jit
+@jit
 def nb_fk(arm, wk, x):
     """End-effector position (origin of the last DH frame) (3,); needs `nb_kinematics`."""
     N = arm.dh.shape[0]
@@ -327,7 +341,7 @@ def nb_fk(arm, wk, x):
         x[r] = wk.o[N, r]
 
 
-@_jit
+@jit
 def nb_jacobian(arm, wk, J):
     """Position Jacobian ``d fk / d q`` (3, n): column = ``z_{i-1} x (o_N - o_{i-1})``."""
     N = arm.dh.shape[0]
@@ -345,7 +359,7 @@ def nb_jacobian(arm, wk, J):
         J[2, k] = c[2]
 
 
-@_jit
+@jit
 def nb_jacobian_dot_qd(arm, wk, qd, out):
     """``Jdot(q, qd) qd`` (3,): end-effector acceleration at zero joint acceleration.
 
@@ -361,7 +375,7 @@ def nb_jacobian_dot_qd(arm, wk, qd, out):
         out[r] = wk.a[N, r]
 
 
-@_jit
+@jit
 def nb_cholesky_solve(A, b, x, L):
     """Solve ``A x = b`` for symmetric positive definite A (n, n), using buffer L (n, n).
 
@@ -390,6 +404,13 @@ def nb_cholesky_solve(A, b, x, L):
             s -= L[k, i] * x[k]
         x[i] = s / L[i, i]
     return True
+
+
+def _dh_transform(a, alpha, d, theta):
+    """Standard DH link transform ``Rot_z(theta) Trans_z(d) Trans_x(a) Rot_x(alpha)``."""
+    ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
+    R = np.array([[ct, -st * ca, st * sa], [st, ct * ca, -ct * sa], [0.0, sa, ca]])
+    return R, np.array([a * ct, a * st, d])
 
 
 def _as_float_array(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
@@ -469,6 +490,8 @@ class SerialArm:
             active=np.arange(N, dtype=np.int64),
             q_locked=np.zeros(N),
             damping=damp,
+            base_R=np.eye(3),
+            base_p=np.zeros(3),
         )
         return cls(data)
 
@@ -496,14 +519,24 @@ class SerialArm:
                 raise ValueError(f"lock: joint {j} angle must be finite")
             active[j] = -1
             q_locked[j] = float(angle)
-        k = 0
-        for i in range(self.n_links):
-            if active[i] >= 0:
-                active[i] = k
-                k += 1
-        if k == 0:
+        if not np.any(active >= 0):
             raise ValueError("lock: at least one joint must stay active")
-        return SerialArm(self.data._replace(active=active, q_locked=q_locked))
+        # Leading locked links never move: fold their transforms into the base so that the
+        # kernel does not spend work on them (their mass carries no dynamics).
+        D = self.data
+        R, p = D.base_R.copy(), D.base_p.copy()
+        first = int(np.argmax(active >= 0))
+        for i in range(first):
+            Ri, pi = _dh_transform(D.dh[i, 0], D.dh[i, 1], D.dh[i, 2], D.dh[i, 3] + q_locked[i])
+            p = p + R @ pi
+            R = R @ Ri
+        keep = slice(first, None)
+        active = active[keep]
+        active[active >= 0] = np.arange(int(np.sum(active >= 0)))
+        return SerialArm(D._replace(dh=D.dh[keep].copy(), mass=D.mass[keep].copy(),
+                                    com=D.com[keep].copy(), inertia=D.inertia[keep].copy(),
+                                    active=active, q_locked=q_locked[keep].copy(),
+                                    damping=D.damping[keep].copy(), base_R=R, base_p=p))
 
     def with_masses(self, scale: float) -> SerialArm:
         """Copy with every link mass and inertia scaled (model-mismatch studies)."""

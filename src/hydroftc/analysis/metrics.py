@@ -1,0 +1,396 @@
+"""Performance metrics of a simulated scenario: the ``metrics.json`` contract.
+
+:func:`compute_metrics` turns the results Dataset of :mod:`hydroftc.simulate` (dims
+``variant``, ``time``, ``joint``, ``axis``; angles in rad, forces in N) into the plain-JSON
+dictionary that ARCHITECTURE.md fixes, plus extra keys; :func:`summary_table` prints it.
+
+Conventions (where the contract leaves room):
+
+- Windows are closed on the left: ``t >= t0`` (with a tolerance of 1e-6 sample spacings).
+- Every RMS or maximum is taken over the *finite* samples of its window, so a diverged
+  variant (NaN after the divergence) still gets numbers; a window without finite samples
+  gives ``None``.
+- Encoder-fault onsets are found from the signal ``fault_encoder``: the first time
+  ``|fault| > 0``, per variant and joint. A variant that diverged before a fault it would
+  have seen (its signal stops, and another variant has an onset on that joint later than its
+  last finite sample) takes the earliest onset of the other variants, so its after-fault
+  windows are empty (``None``) rather than silently becoming "no fault".
+- The force "normal axis" is the axis with the largest ``|force_desired|`` over all
+  variants and times. Force tracking counts samples with ``F_d != 0`` on that axis (the
+  same as ``F_d > 0`` in the project's sign convention), excluding ``[t_c, t_c + 0.5 s)``
+  after each step change ``t_c`` of ``F_d`` (a jump larger than 1e-3 of ``max |F_d|``, or a
+  non-zero ``F_d`` at the first sample).
+- The force-fault metrics use the same axis (or, when ``F_d`` is zero throughout, the axis
+  with the largest ``|fault_force|``) and the samples where the true fault is non-zero.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+__all__ = ["compute_metrics", "summary_table"]
+
+#: Start of the tracking-error window, s (the contract's ``t >= 1 s``).
+TRACKING_START_S = 1.0
+#: Settling time left out after an encoder-fault onset, s.
+FAULT_SETTLE_S = 1.0
+#: Settling time left out after a step change of the desired force, s.
+FORCE_SETTLE_S = 0.5
+#: Relative size of a jump of ``F_d`` (to ``max |F_d|``) that counts as a change.
+FORCE_CHANGE_RTOL = 1e-3
+#: Value above which the 0/1 ``fault_detected`` flag counts as raised.
+FLAG_THRESHOLD = 0.5
+
+_DEG_UNITS = {"deg", "degree", "degrees", "°"}
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def _json_attr(ds: xr.Dataset, name: str) -> dict[str, Any]:
+    """A JSON-string (or dict) Dataset attribute as a dict; ``{}`` when absent or invalid."""
+    raw = ds.attrs.get(name)
+    if raw is None:
+        return {}
+    if isinstance(raw, Mapping):
+        return dict(raw)
+    try:
+        val = json.loads(raw)
+    except (TypeError, ValueError):
+        return {}
+    return val if isinstance(val, dict) else {}
+
+
+def _num(x: Any) -> float | None:
+    """A plain float, or ``None`` for NaN, inf or missing."""
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _rms(err: np.ndarray) -> float | None:
+    """Root mean square over the finite samples of ``err``; ``None`` if there are none."""
+    e = err[np.isfinite(err)]
+    return float(np.sqrt(np.mean(e * e))) if e.size else None
+
+
+def _maxabs(err: np.ndarray) -> float | None:
+    """Max ``|err|`` over the finite samples; ``None`` if there are none."""
+    e = err[np.isfinite(err)]
+    return float(np.max(np.abs(e))) if e.size else None
+
+
+def _deg_factor(da: xr.DataArray) -> float:
+    """Factor turning ``da`` into degrees: 1 if its ``units`` say degrees, else 180/pi."""
+    units = str(da.attrs.get("units", "rad")).strip().lower()
+    return 1.0 if units in _DEG_UNITS else 180.0 / math.pi
+
+
+def _get(ds: xr.Dataset, name: str, variant: str, dims: tuple[str, ...]) -> np.ndarray | None:
+    """Values of ``ds[name]`` for one variant, transposed to ``dims``; ``None`` if absent."""
+    if name not in ds.data_vars:
+        return None
+    da = ds[name].sel(variant=variant)
+    return np.asarray(da.transpose(*dims).values, dtype=float)
+
+
+def _first_onset(t: np.ndarray, f: np.ndarray) -> float | None:
+    """First time ``|f| > 0`` (NaN ignored), s; ``None`` if never."""
+    idx = np.flatnonzero(np.abs(np.nan_to_num(f, nan=0.0)) > 0.0)
+    return float(t[idx[0]]) if idx.size else None
+
+
+def _last_finite_time(t: np.ndarray, f: np.ndarray) -> float | None:
+    idx = np.flatnonzero(np.isfinite(f))
+    return float(t[idx[-1]]) if idx.size else None
+
+
+def _encoder_onsets(ds: xr.Dataset, t: np.ndarray) -> dict[str, list[float | None]]:
+    """Per variant, per joint: the first encoder-fault onset (s) or ``None`` (see module doc)."""
+    variants = [str(v) for v in ds["variant"].values]
+    n_j = ds.sizes["joint"]
+    if "fault_encoder" not in ds.data_vars:
+        return {v: [None] * n_j for v in variants}
+    raw = {v: _get(ds, "fault_encoder", v, ("time", "joint")) for v in variants}
+    own = {v: [_first_onset(t, raw[v][:, j]) for j in range(n_j)] for v in variants}
+    out: dict[str, list[float | None]] = {}
+    for v in variants:
+        row = list(own[v])
+        for j in range(n_j):
+            if row[j] is not None or np.all(np.isfinite(raw[v][:, j])):
+                continue
+            last = _last_finite_time(t, raw[v][:, j])
+            others = [own[w][j] for w in variants if w != v and own[w][j] is not None]
+            if others and (last is None or min(others) > last):
+                row[j] = min(others)
+        out[v] = row
+    return out
+
+
+def _force_axis(ds: xr.Dataset) -> int | None:
+    """Index of the axis with the largest ``|force_desired|``; ``None`` if all zero/absent."""
+    if "force_desired" not in ds.data_vars:
+        return None
+    fd = np.abs(np.asarray(ds["force_desired"].transpose("variant", "time", "axis").values))
+    peak = np.nanmax(np.where(np.isfinite(fd), fd, 0.0), axis=(0, 1))
+    return int(np.argmax(peak)) if np.any(peak > 0) else None
+
+
+def _fault_axis(ds: xr.Dataset) -> int | None:
+    """Index of the axis with the largest ``|fault_force|``; ``None`` if all zero/absent."""
+    if "fault_force" not in ds.data_vars:
+        return None
+    ff = np.abs(np.asarray(ds["fault_force"].transpose("variant", "time", "axis").values))
+    peak = np.nanmax(np.where(np.isfinite(ff), ff, 0.0), axis=(0, 1))
+    return int(np.argmax(peak)) if np.any(peak > 0) else None
+
+
+def _force_mask(t: np.ndarray, fd: np.ndarray, tol: float) -> np.ndarray:
+    """Samples where ``F_d != 0``, outside ``[t_c, t_c + 0.5 s)`` after each step change."""
+    finite = np.isfinite(fd)
+    fd0 = np.where(finite, fd, 0.0)
+    scale = float(np.max(np.abs(fd0))) if fd0.size else 0.0
+    if scale == 0.0:
+        return np.zeros(t.shape, dtype=bool)
+    jump = np.zeros(t.shape, dtype=bool)
+    jump[1:] = np.abs(np.diff(fd)) > FORCE_CHANGE_RTOL * scale  # NaN compares False
+    jump[0] = fd0[0] != 0.0
+    changes = t[jump]
+    keep = finite & (fd0 != 0.0)
+    if changes.size:
+        k = np.searchsorted(changes, t + tol, side="right") - 1  # last change at or before t
+        has = k >= 0
+        since = np.full(t.shape, np.inf)
+        since[has] = t[has] - changes[k[has]]
+        keep &= since >= FORCE_SETTLE_S - tol
+    return keep
+
+
+def _rising_edges(flag: np.ndarray) -> np.ndarray:
+    """Indices where the 0/1 flag rises (NaN counts as 0; a raised first sample counts)."""
+    up = np.nan_to_num(flag, nan=0.0) > FLAG_THRESHOLD
+    prev = np.concatenate(([False], up[:-1]))
+    return np.flatnonzero(up & ~prev)
+
+
+# ------------------------------------------------------------------------------- public
+
+
+def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
+    """Metrics of one scenario run, in the ``metrics.json`` contract of ARCHITECTURE.md.
+
+    Parameters
+    ----------
+    ds
+        Results Dataset (coords ``variant``, ``time`` [s], ``joint``, ``axis``; angles in
+        rad, forces in N; attrs ``scenario``, ``dt``, ``t_end``, ``status``, ``wall_time_s``).
+
+    Returns
+    -------
+    dict
+        JSON-serialisable (plain floats, ints, strings, ``None`` for NaN). Top level:
+        ``scenario``, ``status`` (``"diverged"`` if any variant diverged), ``dt`` [s],
+        ``t_end`` [s], ``wall_time_s`` (sum over variants) [s], ``steps`` (round(t_end/dt)),
+        ``variants``; extra: ``mode``, ``joints``, ``force_axis``. Per variant, the contract
+        keys ``status``, ``joint_rmse_deg`` (per joint, t >= 1 s),
+        ``joint_rmse_after_fault_deg`` (from the first onset over all joints + 1 s),
+        ``fault_estimate_rmse_deg`` (per joint, from its onset + 1 s, whole run without),
+        ``force_rmse_N``, ``force_fault_estimate_rmse_N``; extra keys ``label``,
+        ``message``, ``diverged_at_s``, ``wall_time_s``, ``fault_onsets_s``,
+        ``joint_rmse_after_own_fault_deg``, ``fault_estimate_max_error_after_onset_deg``,
+        ``force_fault_onset_s``, ``force_fault_estimate_max_error_N`` and, when the
+        Dataset has ``fault_detected``, ``detection_time_s`` (per joint, first raised flag
+        at or after the onset minus the onset) and ``false_alarms`` (per joint, rising
+        edges before the joint's onset, or all of them for a joint without fault) with
+        ``false_alarms_total``. See the module docstring for the windows.
+    """
+    t = np.asarray(ds["time"].values, dtype=float)
+    spacing = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    tol = 1e-6 * spacing
+    variants = [str(v) for v in ds["variant"].values]
+    joints = [str(j) for j in ds["joint"].values]
+    n_j = len(joints)
+    axes = [str(a) for a in ds["axis"].values] if "axis" in ds.coords else []
+
+    status_attr = _json_attr(ds, "status")
+    wall_attr = _json_attr(ds, "wall_time_s")
+    labels = _json_attr(ds, "variant_labels")
+    dt = _num(ds.attrs.get("dt", spacing))
+    t_end = _num(ds.attrs.get("t_end", t[-1] if t.size else 0.0))
+    steps = round(t_end / dt) if dt and t_end is not None else None
+
+    onsets = _encoder_onsets(ds, t)
+    f_axis = _force_axis(ds)
+    ff_axis = f_axis if f_axis is not None else _fault_axis(ds)
+
+    out_variants: dict[str, Any] = {}
+    for v in variants:
+        m: dict[str, Any] = {}
+        st = status_attr.get(v) if isinstance(status_attr.get(v), Mapping) else {}
+        q = _get(ds, "q", v, ("time", "joint"))
+        if st.get("status") in ("ok", "diverged"):
+            m["status"] = st["status"]
+        else:  # no status recorded: infer from non-finite samples
+            m["status"] = "diverged" if q is not None and not np.all(np.isfinite(q)) else "ok"
+        m["label"] = str(labels.get(v, v))
+        m["message"] = str(st.get("message", ""))
+        m["diverged_at_s"] = _num(st.get("time"))
+        m["wall_time_s"] = _num(wall_attr.get(v))
+
+        # --- joint tracking (deg)
+        on = onsets[v]
+        known = [o for o in on if o is not None]
+        first = min(known) if known else None
+        m["fault_onsets_s"] = on
+        if q is not None and "q_desired" in ds.data_vars:
+            fac = _deg_factor(ds["q"])
+            err = (q - _get(ds, "q_desired", v, ("time", "joint"))) * fac
+            m["joint_rmse_deg"] = [_rms(err[t >= TRACKING_START_S - tol, j]) for j in range(n_j)]
+            if first is None:
+                m["joint_rmse_after_fault_deg"] = None
+            else:
+                w = t >= first + FAULT_SETTLE_S - tol
+                m["joint_rmse_after_fault_deg"] = [_rms(err[w, j]) for j in range(n_j)]
+            m["joint_rmse_after_own_fault_deg"] = [
+                None if on[j] is None else _rms(err[t >= on[j] + FAULT_SETTLE_S - tol, j])
+                for j in range(n_j)
+            ]
+        else:
+            m["joint_rmse_deg"] = None
+            m["joint_rmse_after_fault_deg"] = None
+            m["joint_rmse_after_own_fault_deg"] = None
+
+        # --- encoder-fault estimation (deg)
+        fe = _get(ds, "fault_encoder_est", v, ("time", "joint"))
+        if first is None or fe is None:
+            m["fault_estimate_rmse_deg"] = None
+            m["fault_estimate_max_error_after_onset_deg"] = None
+        else:
+            fac = _deg_factor(ds["fault_encoder"])
+            ferr = (fe - _get(ds, "fault_encoder", v, ("time", "joint"))) * fac
+            wins = [
+                np.ones(t.shape, bool) if on[j] is None else t >= on[j] + FAULT_SETTLE_S - tol
+                for j in range(n_j)
+            ]
+            m["fault_estimate_rmse_deg"] = [_rms(ferr[wins[j], j]) for j in range(n_j)]
+            m["fault_estimate_max_error_after_onset_deg"] = [
+                _maxabs(ferr[wins[j], j]) for j in range(n_j)
+            ]
+
+        # --- fault detection
+        flag = _get(ds, "fault_detected", v, ("time", "joint"))
+        if flag is not None:
+            det: list[float | None] = []
+            fa: list[int] = []
+            for j in range(n_j):
+                edges = _rising_edges(flag[:, j])
+                raised = np.nan_to_num(flag[:, j], nan=0.0) > FLAG_THRESHOLD
+                if on[j] is None:
+                    det.append(None)
+                    fa.append(int(edges.size))
+                    continue
+                hit = np.flatnonzero(raised & (t >= on[j] - tol))
+                det.append(float(t[hit[0]] - on[j]) if hit.size else None)
+                fa.append(int(np.sum(t[edges] < on[j] - tol)))
+            m["detection_time_s"] = det
+            m["false_alarms"] = fa
+            m["false_alarms_total"] = int(sum(fa))
+
+        # --- force tracking (N)
+        m["force_rmse_N"] = None
+        if f_axis is not None and "force" in ds.data_vars:
+            fd = _get(ds, "force_desired", v, ("time", "axis"))[:, f_axis]
+            f = _get(ds, "force", v, ("time", "axis"))[:, f_axis]
+            mask = _force_mask(t, fd, tol)
+            m["force_rmse_N"] = _rms((f - fd)[mask])
+
+        # --- force-fault estimation (N)
+        m["force_fault_onset_s"] = None
+        m["force_fault_estimate_rmse_N"] = None
+        m["force_fault_estimate_max_error_N"] = None
+        if ff_axis is not None and "fault_force_est" in ds.data_vars:
+            ff = _get(ds, "fault_force", v, ("time", "axis"))[:, ff_axis]
+            ffe = _get(ds, "fault_force_est", v, ("time", "axis"))[:, ff_axis]
+            active = np.isfinite(ff) & (ff != 0.0)
+            m["force_fault_onset_s"] = _first_onset(t, ff)
+            if np.any(active):
+                m["force_fault_estimate_rmse_N"] = _rms((ffe - ff)[active])
+                m["force_fault_estimate_max_error_N"] = _maxabs((ffe - ff)[active])
+        out_variants[v] = m
+
+    walls = [w for w in (_num(x) for x in wall_attr.values()) if w is not None]
+    return {
+        "scenario": str(ds.attrs.get("scenario", "")),
+        "status": (
+            "diverged" if any(m["status"] == "diverged" for m in out_variants.values()) else "ok"
+        ),
+        "dt": dt,
+        "t_end": t_end,
+        "wall_time_s": float(sum(walls)) if walls else None,
+        "steps": steps,
+        "mode": str(ds.attrs.get("mode", "")),
+        "joints": joints,
+        "force_axis": axes[f_axis] if f_axis is not None and axes else None,
+        "variants": out_variants,
+    }
+
+
+def _fmt(x: float | None, spec: str = ".3f") -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def _fmt_list(xs: Sequence[float | None] | None) -> str:
+    return "-" if xs is None else " / ".join(_fmt(x) for x in xs)
+
+
+def summary_table(metrics: Mapping[str, Any]) -> str:
+    """A plain-text table of :func:`compute_metrics` output, one row per variant.
+
+    Columns: variant, status, tracking RMS per joint (t >= 1 s) [deg], tracking RMS after
+    the first fault [deg], fault-estimate RMS per joint [deg], force RMS [N], force-fault
+    estimate RMS [N], wall time [s]. ``-`` marks a metric that does not apply.
+    """
+    joints = metrics.get("joints") or []
+    jl = f" ({'/'.join(joints)})" if joints else ""
+    header = [
+        "variant",
+        "status",
+        f"track RMS{jl} [deg]",
+        "after fault [deg]",
+        "fault est RMS [deg]",
+        "force RMS [N]",
+        "F-fault est RMS [N]",
+        "wall [s]",
+    ]
+    rows = [header]
+    for name, m in metrics.get("variants", {}).items():
+        rows.append(
+            [
+                str(name),
+                str(m.get("status", "")),
+                _fmt_list(m.get("joint_rmse_deg")),
+                _fmt_list(m.get("joint_rmse_after_fault_deg")),
+                _fmt_list(m.get("fault_estimate_rmse_deg")),
+                _fmt(m.get("force_rmse_N")),
+                _fmt(m.get("force_fault_estimate_rmse_N")),
+                _fmt(m.get("wall_time_s"), ".2f"),
+            ]
+        )
+    widths = [max(len(r[c]) for r in rows) for c in range(len(header))]
+    lines = [
+        f"scenario {metrics.get('scenario', '')}: status {metrics.get('status', '')}, "
+        f"dt {metrics.get('dt')} s, t_end {metrics.get('t_end')} s, "
+        f"{metrics.get('steps')} steps, wall {_fmt(metrics.get('wall_time_s'), '.2f')} s"
+    ]
+    for i, r in enumerate(rows):
+        lines.append("  ".join(cell.ljust(w) for cell, w in zip(r, widths, strict=True)).rstrip())
+        if i == 0:
+            lines.append("  ".join("-" * w for w in widths))
+    return "\n".join(lines)

@@ -1,0 +1,88 @@
+"""Inverse kinematics from the impedance reference X_ref to joint references.
+
+Generic n: damped least squares (Levenberg-Marquardt) Newton iterations warm-started from
+the previous solution,
+
+    dq = (J^T J + mu^2 I)^-1 J^T (X_ref - fk(q)),
+
+then ``qd_ref = J# X_ref'`` and ``qdd_ref = J# (X_ref'' - Jdot qd_ref)`` with the same damped
+pseudo-inverse ``J#``. A target the arm cannot reach leaves a residual: the kernel stops the
+run with status ``ik_failed`` and the scenario check rejects unreachable paths before running.
+The planar two-link closed form (`planar_2link_ik`) serves for initial poses and tests.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._jit import jit
+from ..model.arm import (
+    nb_cholesky_solve,
+    nb_fk,
+    nb_jacobian,
+    nb_jacobian_dot_qd,
+    nb_kinematics,
+)
+
+__all__ = ["nb_ik_step", "planar_2link_ik"]
+
+
+def planar_2link_ik(x: float, z: float, l1: float, l2: float, elbow_up: bool = True):
+    """Joint angles (q1, q2) of a planar 2-link arm reaching (x, z) from its shoulder."""
+    c2 = (x * x + z * z - l1 * l1 - l2 * l2) / (2 * l1 * l2)
+    if abs(c2) > 1:
+        raise ValueError(f"target ({x:.3f}, {z:.3f}) m is out of reach (reach {l1 + l2:.3f} m)")
+    q2 = np.arccos(c2) * (-1.0 if elbow_up else 1.0)
+    q1 = np.arctan2(z, x) - np.arctan2(l2 * np.sin(q2), l1 + l2 * np.cos(q2))
+    return q1, q2
+
+
+@jit
+def _dls_solve(J, v, mu, A, L, b, out):
+    n = J.shape[1]
+    for i in range(n):
+        s = 0.0
+        for r in range(3):
+            s += J[r, i] * v[r]
+        b[i] = s
+        for j in range(n):
+            s = 0.0
+            for r in range(3):
+                s += J[r, i] * J[r, j]
+            A[i, j] = s + (mu * mu if i == j else 0.0)
+    return nb_cholesky_solve(A, b, out, L)
+
+
+@jit
+def nb_ik_step(arm, wk, X, Xd, Xdd, q, qd, qdd, mu, max_iter, tol, J, A, L, b, dq, e):
+    """Solve for q (in/out, warm start), then qd, qdd. Returns the final residual norm (m)."""
+    n = q.shape[0]
+    res = 0.0
+    for _ in range(max_iter):
+        nb_kinematics(arm, q, wk)
+        nb_fk(arm, wk, e)
+        res = 0.0
+        for r in range(3):
+            e[r] = X[r] - e[r]
+            res += e[r] * e[r]
+        res = np.sqrt(res)
+        if res < tol:
+            break
+        nb_jacobian(arm, wk, J)
+        _dls_solve(J, e, mu, A, L, b, dq)
+        for i in range(n):
+            q[i] += dq[i]
+    nb_kinematics(arm, q, wk)
+    nb_fk(arm, wk, e)
+    res = 0.0
+    for r in range(3):
+        res += (X[r] - e[r]) ** 2
+    res = np.sqrt(res)
+    nb_jacobian(arm, wk, J)
+    _dls_solve(J, Xd, mu, A, L, b, qd)
+    nb_jacobian_dot_qd(arm, wk, qd, e)
+    for r in range(3):
+        e[r] = Xdd[r] - e[r]
+    nb_jacobian(arm, wk, J)
+    _dls_solve(J, e, mu, A, L, b, qdd)
+    return res

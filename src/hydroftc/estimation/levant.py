@@ -1,0 +1,213 @@
+"""Levant's arbitrary-order robust exact differentiator (the paper's Remark 1, ref. [53]).
+
+The paper obtains the joint velocity ``x2`` and acceleration ``x2'`` from the encoder angle
+with "Levant's differentiator" and gives no formula or gains. This module implements the
+standard *recursive* form of Levant (2003), "Higher-order sliding modes, differentiation
+and output-feedback control", Int. J. Control 76(9-10), 924-941 (not the non-recursive
+form of Levant 2005, "Homogeneity approach to high-order sliding mode design", whose gains
+differ). For a signal ``f`` whose ``k``-th
+derivative is Lipschitz with constant ``L`` (``|f^(k+1)| <= L``)::
+
+    z_0' = v_0,      v_0 = -lam_k     L^(1/(k+1)) |z_0 - f      |^(k/(k+1)) sign(z_0 - f) + z_1
+    z_i' = v_i,      v_i = -lam_(k-i) L^(1/(k+1-i)) |z_i - v_(i-1)|^((k-i)/(k+1-i))
+                                                             sign(z_i - v_(i-1)) + z_(i+1)
+    z_k' = -lam_0 L sign(z_k - v_(k-1))
+
+so ``z_i -> f^(i)`` in finite time. Gains (Levant 2003, "a possible choice" for
+k <= 5): ``lam_0 = 1.1, lam_1 = 1.5, lam_2 = 2, lam_3 = 3, lam_4 = 5, lam_5 = 8``; for
+``k = 1`` this is the super-twisting differentiator with ``1.1 L`` and ``1.5 L^(1/2)``.
+
+Array convention here: ``lambdas[i]`` is the gain of the equation of ``z_i``, i.e.
+``lambdas = (lam_k, lam_(k-1), ..., lam_0)`` (state order), see `levant_gains`.
+
+Discretisation (``t_j = j dt``, ``v_i`` evaluated at ``z(t_j)`` and the sample ``f(t_j)``):
+
+* ``"euler"`` (default, `nb_levant_step`): explicit Euler,
+  ``z_i(t_j + dt) = z_i(t_j) + dt v_i``. Simple, but the derivatives come out half a
+  step early: ``z_1(t_j) -> f'(t_j + dt/2)``, an ``O(dt)`` bias (measured on ``sin t``,
+  k = 2: ``max |z_1 - f'| = 0.5 dt``).
+* ``"taylor"`` (`nb_levant_step_taylor`): the explicit scheme of Livne and Levant (2014),
+  "Proper discretization of homogeneous differentiators", Automatica 50 (2014):
+  ``z_i(t_j + dt) = z_i + dt v_i + sum_{s=2}^{k-i} dt^s / s! z_(i+s)``, which keeps the
+  asymptotic accuracy below.
+
+Accuracy (Levant 2003; the homogeneity law ``eps ~ L dt^(k+1)``): with noise
+``|f - f0| <= eps`` the differentiator reaches, in finite time,
+``|z_i - f0^(i)| <= mu_i L^(i/(k+1)) eps^((k+1-i)/(k+1))``; with sampling step ``dt`` and
+no noise ``|z_i - f0^(i)| <= mu_i L dt^(k+1-i)`` (``"taylor"``; ``"euler"`` has
+``O(dt)`` for every ``i >= 1``). Constants ``mu_i`` depend on the gains only.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._jit import jit
+
+__all__ = [
+    "levant_differentiate",
+    "levant_gains",
+    "nb_levant_run",
+    "nb_levant_step",
+    "nb_levant_step_taylor",
+]
+
+# Levant (2003): lam_0 .. lam_5, indexed by the homogeneity degree (lam_0 in the last line).
+_LEVANT_2003 = (1.1, 1.5, 2.0, 3.0, 5.0, 8.0)
+MAX_TABLE_ORDER = len(_LEVANT_2003) - 1
+
+
+def levant_gains(order: int) -> np.ndarray:
+    """Gains of the order-``order`` recursive differentiator, in state order, shape (order+1,).
+
+    ``levant_gains(k)[i]`` multiplies the correction of ``z_i``: for ``k = 2`` this is
+    ``[2.0, 1.5, 1.1]`` (Levant 2003's ``lam_2, lam_1, lam_0``). Orders 1 to 5.
+    """
+    if isinstance(order, bool) or not isinstance(order, int | np.integer):
+        raise ValueError(f"order: must be an integer, got {order!r}")
+    if not 1 <= order <= MAX_TABLE_ORDER:
+        raise ValueError(
+            f"order: Levant's gain table covers orders 1 to {MAX_TABLE_ORDER}, got {order}"
+        )
+    return np.array(_LEVANT_2003[order::-1], dtype=np.float64)
+
+
+@jit
+def nb_levant_step(z, f, dt, L, lambdas):
+    """One explicit-Euler step of the recursive differentiator, in place, no allocation.
+
+    z: (k+1,) state ``[z_0, ..., z_k]`` at ``t`` (estimates of ``f, f', ..., f^(k)``),
+    overwritten with the state at ``t + dt``; f: the sample ``f(t)``; dt: s; L: Lipschitz
+    constant of ``f^(k)`` (units of ``f`` per s^(k+1)); lambdas: (k+1,) float64 gains in
+    state order (`levant_gains`). Callable from other compiled kernels.
+    """
+    k = z.shape[0] - 1
+    ref = f  # f for z_0, v_(i-1) for z_i
+    for i in range(k + 1):
+        p = k + 1 - i  # homogeneity degree of this line: p = k+1 ... 1
+        e = z[i] - ref
+        s = 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
+        mag = abs(e) ** ((p - 1.0) / p) if p > 1 else 1.0
+        v = -lambdas[i] * L ** (1.0 / p) * mag * s
+        if i < k:
+            v += z[i + 1]  # old z_(i+1): it is updated later in this loop
+        z[i] += dt * v
+        ref = v
+
+
+@jit
+def nb_levant_step_taylor(z, f, dt, L, lambdas):
+    """Like `nb_levant_step`, with the Taylor terms of Livne and Levant (2014), in place.
+
+    ``z_i += dt v_i + sum_{s=2}^{k-i} dt^s / s! z_(i+s)`` (old values of ``z``), which
+    removes the ``O(dt)`` lag of explicit Euler (module docstring).
+    """
+    k = z.shape[0] - 1
+    ref = f
+    for i in range(k + 1):
+        p = k + 1 - i
+        e = z[i] - ref
+        s = 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
+        mag = abs(e) ** ((p - 1.0) / p) if p > 1 else 1.0
+        v = -lambdas[i] * L ** (1.0 / p) * mag * s
+        if i < k:
+            v += z[i + 1]
+        # z_(i+1..k) still hold their values at t: they are updated later in this loop
+        incr = dt * v
+        c = dt
+        for m in range(2, k - i + 1):
+            c *= dt / m  # dt^m / m!
+            incr += c * z[i + m]
+        z[i] += incr
+        ref = v
+
+
+@jit
+def nb_levant_run(samples, dt, L, lambdas, z, out, taylor):
+    """Run the differentiator over ``samples`` (N,); ``out[j]`` = state at ``t_j`` (N, k+1).
+
+    ``z`` (k+1,) holds the initial state on entry and the state after the last sample on
+    exit. ``out[j]`` is the estimate at the sampling instant ``t_j`` (built from the samples
+    before ``t_j``), the ordering for which the accuracy laws hold. ``taylor`` selects
+    `nb_levant_step_taylor` instead of `nb_levant_step`.
+    """
+    N = samples.shape[0]
+    m = z.shape[0]
+    for j in range(N):
+        for i in range(m):
+            out[j, i] = z[i]
+        if taylor:
+            nb_levant_step_taylor(z, samples[j], dt, L, lambdas)
+        else:
+            nb_levant_step(z, samples[j], dt, L, lambdas)
+
+
+def _positive_finite(name: str, value) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: must be a number, got {value!r}") from None
+    if not np.isfinite(x) or x <= 0.0:
+        raise ValueError(f"{name}: must be a finite number > 0, got {value!r}")
+    return x
+
+
+def levant_differentiate(
+    samples,
+    dt: float,
+    order: int = 2,
+    lipschitz: float = 1.0,
+    *,
+    gains=None,
+    discretization: str = "euler",
+) -> np.ndarray:
+    """Estimate ``f, f', ..., f^(order)`` from uniformly sampled ``samples`` (Remark 1).
+
+    Parameters
+    ----------
+    samples : (N,) array
+        ``f(t_j)`` at ``t_j = j dt``; finite.
+    dt : float
+        Sampling step, s (> 0).
+    order : int
+        Differentiator order ``k >= 1`` (1 to 5 with the default gains).
+    lipschitz : float
+        ``L > 0``, a bound on ``|f^(k+1)|`` (units of ``f`` / s^(k+1)).
+    gains : (order+1,) array, optional
+        Gains in state order; default `levant_gains(order)` (Levant 2003).
+    discretization : {"euler", "taylor"}
+        Explicit Euler (default) or Livne-Levant's Taylor-corrected scheme (module
+        docstring).
+
+    Returns
+    -------
+    (N, order+1) array
+        Row ``j`` holds ``[z_0, ..., z_k]`` at ``t_j``. The state starts at
+        ``z_0 = samples[0]``, ``z_i = 0`` otherwise, so early rows are the transient; the
+        estimates are exact (up to the discretisation and noise bounds in the module
+        docstring) after a finite time that grows with the initial error and falls with L.
+    """
+    if isinstance(order, bool) or not isinstance(order, int | np.integer) or order < 1:
+        raise ValueError(f"order: must be an integer >= 1, got {order!r}")
+    dt = _positive_finite("dt", dt)
+    L = _positive_finite("lipschitz", lipschitz)
+    f = np.asarray(samples, dtype=np.float64)
+    if f.ndim != 1 or f.shape[0] < 1:
+        raise ValueError(f"samples: expected a non-empty 1-D array, got shape {f.shape}")
+    if not np.all(np.isfinite(f)):
+        raise ValueError("samples: contains non-finite values")
+    if gains is None:
+        lam = levant_gains(int(order))
+    else:
+        lam = np.asarray(gains, dtype=np.float64)
+        if lam.shape != (order + 1,):
+            raise ValueError(f"gains: expected shape {(order + 1,)}, got {lam.shape}")
+        if not np.all(np.isfinite(lam)) or np.any(lam <= 0.0):
+            raise ValueError("gains: must be finite and > 0")
+    if discretization not in ("euler", "taylor"):
+        raise ValueError(f"discretization: must be 'euler' or 'taylor', got {discretization!r}")
+    z = np.zeros(order + 1)
+    z[0] = f[0]
+    out = np.empty((f.shape[0], order + 1))
+    nb_levant_run(np.ascontiguousarray(f), dt, L, lam, z, out, discretization == "taylor")
+    return out

@@ -1,0 +1,133 @@
+"""The assembled plant: arm (4) + actuators (5)-(7) + wall (1), and its RK4 integrator.
+
+State layout (a contract inside hydroftc; use the slice helpers, never raw offsets)::
+
+    x = [q (n) rad, qd (n) rad/s, P1 (n) Pa, P2 (n) Pa]
+
+Right-hand side::
+
+    q'  = qd
+    qd' = M^-1 (tau_act + J^T F_ext - C qd - G - D qd - tau_dist)          (4), (5)
+    P'  = chamber continuity with valve flows                                (6), (7)
+
+The valve input ``u`` (V, one per joint) is held constant over a step (zero-order hold).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .._jit import jit
+from .arm import (
+    ArmData,
+    ArmWork,
+    make_arm_work,
+    nb_bias,
+    nb_cholesky_solve,
+    nb_fk,
+    nb_jacobian,
+    nb_kinematics,
+    nb_mass_matrix,
+)
+from .environment import nb_contact_force
+from .hydraulics import nb_chamber_rates, nb_torque
+
+__all__ = ["PlantWork", "make_plant_work", "nb_plant_rhs", "nb_rk4_step", "state_slices"]
+
+
+def state_slices(n: int) -> dict[str, slice]:
+    """Named slices of the plant state vector."""
+    return {"q": slice(0, n), "qd": slice(n, 2 * n), "p1": slice(2 * n, 3 * n),
+            "p2": slice(3 * n, 4 * n)}
+
+
+class PlantWork(NamedTuple):
+    arm: ArmWork
+    M: np.ndarray  # (n, n)
+    L: np.ndarray  # (n, n) Cholesky factor
+    J: np.ndarray  # (3, n)
+    h: np.ndarray  # (n,)
+    rhs: np.ndarray  # (n,)
+    qdd: np.ndarray  # (n,)
+    X: np.ndarray  # (3,) end-effector position of the last evaluation
+    V: np.ndarray  # (3,) end-effector velocity
+    F: np.ndarray  # (3,) contact force
+    tau: np.ndarray  # (n,) actuator torque
+    tau_dist: np.ndarray  # (n,) external disturbance torque (the paper's Delta), input
+    k1: np.ndarray  # (4n,) RK4 stages
+    k2: np.ndarray
+    k3: np.ndarray
+    k4: np.ndarray
+    xs: np.ndarray  # (4n,) RK4 stage state
+    flag: np.ndarray  # (1,) int64: 1 when M was not positive definite
+    damping: np.ndarray  # (n,) viscous joint friction of the active joints
+
+
+def make_plant_work(arm: ArmData, n: int) -> PlantWork:
+    N = arm.dh.shape[0]
+    z = np.zeros
+    damping = np.zeros(n)
+    for i in range(N):
+        if arm.active[i] >= 0:
+            damping[arm.active[i]] = arm.damping[i]
+    return PlantWork(make_arm_work(N, n), z((n, n)), z((n, n)), z((3, n)), z(n), z(n), z(n),
+                     z(3), z(3), z(3), z(n), z(n), z(4 * n), z(4 * n), z(4 * n), z(4 * n),
+                     z(4 * n), np.zeros(1, dtype=np.int64), damping)
+
+
+
+
+@jit
+def nb_plant_rhs(arm, hyd, env, pw, x, u, dx):
+    """Plant right-hand side; also leaves X, V, F, tau of this state in `pw`."""
+    n = u.shape[0]
+    wk = pw.arm
+    q = x[0:n]
+    qd = x[n:2 * n]
+    nb_kinematics(arm, q, wk)
+    nb_mass_matrix(arm, wk, pw.M)
+    nb_bias(arm, wk, qd, pw.h)
+    nb_jacobian(arm, wk, pw.J)
+    nb_fk(arm, wk, pw.X)
+    for r in range(3):
+        v = 0.0
+        for j in range(n):
+            v += pw.J[r, j] * qd[j]
+        pw.V[r] = v
+    nb_contact_force(env, pw.X, pw.V, pw.F)
+    for i in range(n):
+        p1 = x[2 * n + i]
+        p2 = x[3 * n + i]
+        pw.tau[i] = nb_torque(hyd, i, q[i], p1, p2)
+        r1, r2 = nb_chamber_rates(hyd, i, q[i], qd[i], u[i], p1, p2)
+        dx[2 * n + i] = r1
+        dx[3 * n + i] = r2
+    for i in range(n):
+        jtf = pw.J[0, i] * pw.F[0] + pw.J[1, i] * pw.F[1] + pw.J[2, i] * pw.F[2]
+        pw.rhs[i] = pw.tau[i] + jtf - pw.h[i] - pw.damping[i] * qd[i] - pw.tau_dist[i]
+    if not nb_cholesky_solve(pw.M, pw.rhs, pw.qdd, pw.L):
+        pw.flag[0] = 1
+    for i in range(n):
+        dx[i] = qd[i]
+        dx[n + i] = pw.qdd[i]
+
+
+@jit
+def nb_rk4_step(arm, hyd, env, pw, x, u, dt):
+    """Advance the plant state `x` in place by one classical RK4 step with ZOH input u."""
+    m = x.shape[0]
+    xs = pw.xs
+    nb_plant_rhs(arm, hyd, env, pw, x, u, pw.k1)
+    for j in range(m):
+        xs[j] = x[j] + 0.5 * dt * pw.k1[j]
+    nb_plant_rhs(arm, hyd, env, pw, xs, u, pw.k2)
+    for j in range(m):
+        xs[j] = x[j] + 0.5 * dt * pw.k2[j]
+    nb_plant_rhs(arm, hyd, env, pw, xs, u, pw.k3)
+    for j in range(m):
+        xs[j] = x[j] + dt * pw.k3[j]
+    nb_plant_rhs(arm, hyd, env, pw, xs, u, pw.k4)
+    for j in range(m):
+        x[j] += dt / 6.0 * (pw.k1[j] + 2.0 * pw.k2[j] + 2.0 * pw.k3[j] + pw.k4[j])

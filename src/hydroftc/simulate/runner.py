@@ -1,0 +1,336 @@
+"""Build the kernel's input from a scenario, run every variant, return an xarray Dataset.
+
+    ds = simulate(scenario, *, dt=None, t_end=None, variant=None)
+
+`scenario` is a `Scenario`, a bundled name or a TOML path. The Dataset has dims
+``(variant, time, joint | axis)``, every signal of `signals.SIGNALS` with units, and the
+run status per variant in ``ds.attrs["status"]`` (JSON). A run that diverges stops where
+it diverged; its remaining samples are NaN and its status says when and which state.
+"""
+
+from __future__ import annotations
+
+import json
+import time as _time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import xarray as xr
+
+from ..control.fbsmc import X3D_DOT_METHODS, FbsmcGains
+from ..control.impedance import ImpedanceGains
+from ..control.trajectories import (
+    constant,
+    cubic_point_to_point,
+    piecewise_constant,
+    quintic_point_to_point,
+    sinusoid,
+    stack_channels,
+)
+from ..estimation.detector import JumpHoldGains, make_detector
+from ..estimation.eso import MODEL_STATES, EsoGains, LeakageGains, discretise_eso
+from ..estimation.levant import levant_gains
+from ..faults import fault_row
+from ..model.arm import make_arm_work
+from ..model.environment import Wall
+from ..model.hydraulics import actuator_table
+from ..model.library import RobotModel, get_model
+from ..model.plant import make_plant_work, state_slices
+from ..scenario import Scenario, ScenarioError, load_scenario
+from . import kernel as K
+from . import signals as S
+
+__all__ = ["SimulationSetup", "build_setup", "initial_state", "reference_channels", "simulate"]
+
+AXES = ("x", "y", "z")
+STATUS_TEXT = {K.ST_OK: "ok", K.ST_NONFINITE: "diverged", K.ST_BOUNDS: "diverged",
+               K.ST_IK: "diverged", K.ST_MASS: "diverged"}
+
+
+def reference_channels(sc: Scenario, n: int) -> list[np.ndarray]:
+    """Trajectory channels: joint mode n joint angles (rad); task mode X_d (3) then F_d (3)."""
+    tr = sc.trajectory
+    chans = []
+    if tr.mode == "joint":
+        for j in tr.joint:
+            d = np.deg2rad
+            if j.kind == "sinusoid":
+                chans.append(sinusoid(d(j.offset_deg), d(j.amplitude_deg),
+                                      2 * np.pi * j.frequency_hz, d(j.phase_deg)))
+            elif j.kind == "constant":
+                chans.append(constant(d(j.offset_deg)))
+            else:
+                f = quintic_point_to_point if j.kind == "quintic" else cubic_point_to_point
+                chans.append(f(d(j.offset_deg), d(j.end_deg), j.duration_s, j.start_s))
+        return chans
+    task = tr.task
+    end = task.end_m if task.end_m is not None else task.start_m
+    for k in range(3):
+        if task.kind == "constant":
+            chans.append(constant(task.start_m[k]))
+        else:
+            f = quintic_point_to_point if task.kind == "quintic" else cubic_point_to_point
+            chans.append(f(task.start_m[k], end[k], task.duration_s))
+    for k in range(3):
+        if AXES[k] == tr.force.axis:
+            chans.append(piecewise_constant(tr.force.times_s, tr.force.values_N))
+        else:
+            chans.append(constant(0.0))
+    return chans
+
+
+def _fault_table(sc: Scenario) -> np.ndarray:
+    rows = []
+    for f in sc.faults:
+        scale = np.deg2rad(1.0) if f.sensor == "encoder" else 1.0
+        rows.append(fault_row(
+            f.sensor, f.channel, f.kind, f.onset_s, f.magnitude * scale,
+            duration=f.duration_s, frequency=f.frequency_hz, rate=f.magnitude * scale,
+            period=f.period_s, duty=f.duty, gate=f.gate, ramp_time=f.ramp_time_s,
+            end=f.end_s))
+    return np.array(rows).reshape(len(rows), -1) if rows else np.zeros((0, 10))
+
+
+def _wall(sc: Scenario) -> Wall:
+    e = sc.environment
+    return Wall(normal=e.normal, offset=e.offset_m, stiffness=e.stiffness_N_per_m,
+                damping=e.damping_N_s_per_m, friction=e.friction, enabled=e.enabled)
+
+
+def initial_state(model: RobotModel, q0: np.ndarray) -> np.ndarray:
+    """Plant state at rest at q0 with the chamber pressures that hold it against gravity."""
+    n = model.arm.n
+    x = np.zeros(4 * n)
+    sl = state_slices(n)
+    x[sl["q"]] = q0
+    G = model.arm.gravity_torque(q0)
+    tab = actuator_table(list(model.actuators))
+    from ..model.hydraulics import H_A1, H_A2, H_PS, H_PT, _geometry_py
+
+    for j in range(n):
+        r = tab[j]
+        _, dxdq = _geometry_py(r, q0[j])
+        x3 = G[j] / dxdq
+        mid = 0.5 * (r[H_PS] + r[H_PT])
+        delta = (x3 - (r[H_A1] - r[H_A2]) * mid) / (r[H_A1] + r[H_A2])
+        x[sl["p1"]][j] = np.clip(mid + delta, r[H_PT], r[H_PS])
+        x[sl["p2"]][j] = np.clip(mid - delta, r[H_PT], r[H_PS])
+    return x
+
+
+def _initial_pose(sc: Scenario, model: RobotModel, chans) -> np.ndarray:
+    n = model.arm.n
+    if sc.trajectory.mode == "joint":
+        from ..control.trajectories import evaluate
+
+        return np.array([evaluate(c, 0.0)[0, 0] for c in chans[:n]])
+    from ..control.trajectories import evaluate
+
+    X0 = np.array([evaluate(chans[k], 0.0)[0, 0] for k in range(3)])
+    q = np.array([0.5 * (a.q_min + a.q_max) for a in model.actuators])
+    for _ in range(100):  # damped least squares from the middle of the joint ranges
+        e = X0 - model.arm.fk(q)
+        if np.linalg.norm(e) < 1e-12:
+            break
+        J = model.arm.jacobian(q)
+        q = q + np.linalg.solve(J.T @ J + 1e-8 * np.eye(n), J.T @ e)
+    if np.linalg.norm(X0 - model.arm.fk(q)) > 1e-8:
+        raise ScenarioError(f"trajectory.task.start_m: {X0.tolist()} m is out of reach")
+    return q
+
+
+@dataclass
+class SimulationSetup:
+    scenario: Scenario
+    plant: RobotModel
+    model: RobotModel
+    n_steps: int
+    n_save: int
+    x0: np.ndarray
+    inputs: dict  # variant name -> KernelInput
+    width: int
+
+
+def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = None,
+                variant: str | None = None) -> SimulationSetup:
+    if dt is not None or t_end is not None:
+        sc = sc.replace(**{"time.dt": dt if dt is not None else sc.time.dt,
+                           "time.t_end": t_end if t_end is not None else sc.time.t_end})
+    if variant is not None and variant not in sc.variants:
+        raise ScenarioError(f"variant: {variant!r} is not one of {sorted(sc.variants)}")
+    mm = sc.model_mismatch
+    model = get_model(sc.arm)
+    plant = get_model(sc.arm, mass_scale=mm.mass_scale, leakage_scale=mm.leakage_scale,
+                      bulk_modulus_scale=mm.bulk_modulus_scale)
+    n = model.arm.n
+    t = sc.time
+    n_steps = int(round(t.t_end / t.dt))
+    h = t.dt * t.ctrl_every
+    chans = reference_channels(sc, n)
+    traj, counts = stack_channels(chans)
+    q0 = _initial_pose(sc, model, chans)
+    x0 = initial_state(plant, q0)
+    if sc.trajectory.mode == "joint":  # start on the trajectory: zero initial tracking error
+        from ..control.trajectories import evaluate
+
+        x0[n:2 * n] = [evaluate(c, 0.0)[0, 1] for c in chans[:n]]
+    ob = sc.observer
+    eso_g = EsoGains(n, ob.sigma1, ob.alpha1, ob.alpha2, ob.eta_f1, ob.eta_f2,
+                     None if ob.eta_f3 == 0 else np.full(3, ob.eta_f3))
+    leak_g = LeakageGains(n, ob.alpha3, ob.sigma2)
+    eso_d = discretise_eso(eso_g, leak_g, h)
+    c = sc.controller
+    fb = FbsmcGains(n, c.lam, c.k1, c.eta1, c.delta, c.k2, c.eta2, c.gamma_delta, c.x3d_dot,
+                    c.x3d_filter_tau_s)
+    im = sc.impedance
+    imp = ImpedanceGains(*(np.full(3, v) for v in (im.D, im.B, im.K, im.KP, im.KI))).array()
+    jh = sc.jump_hold
+    det_params, _ = make_detector(
+        JumpHoldGains(jh.omega, jh.k_sigma, np.deg2rad(jh.r_min_deg), jh.n_confirm,
+                      jh.force_threshold_N), np.deg2rad(sc.noise.encoder_deg), h, n)
+    wall = _wall(sc).array()
+    off, width = S.offsets(n)
+    inputs = {}
+    names = [variant] if variant is not None else list(sc.variants)
+    for name in names:
+        v = sc.variants[name]
+        est = 1 if v.estimator == "jump_hold" else 0
+        fbk = 1 if v.feedback == "estimated" else 0
+        cfg = np.zeros(K.N_CONFIG, dtype=np.int64)
+        cfg[K.C_STEPS] = n_steps
+        cfg[K.C_CTRL_EVERY] = t.ctrl_every
+        cfg[K.C_SAVE_EVERY] = t.save_every
+        cfg[K.C_MODE] = K.MODE_JOINT if sc.trajectory.mode == "joint" else K.MODE_TASK
+        cfg[K.C_MODEL_STATE] = MODEL_STATES[v.model_state or ob.model_state]
+        cfg[K.C_RQ] = cfg[K.C_RQD] = cfg[K.C_RF] = fbk
+        cfg[K.C_X3D] = X3D_DOT_METHODS[c.x3d_dot]
+        cfg[K.C_SEED] = sc.noise.seed
+        cfg[K.C_IK_ITERS] = 3
+        cfg[K.C_ESTIMATOR] = est
+        st = np.zeros(K.N_SETTINGS)
+        st[K.R_DT] = t.dt
+        st[K.R_IK_MU] = 1e-4
+        st[K.R_IK_TOL] = 1e-9
+        st[K.R_DELTA] = c.delta
+        st[K.R_GAMMA_DELTA] = c.gamma_delta
+        st[K.R_X3D_TAU] = c.x3d_filter_tau_s
+        st[K.R_LEVANT_L] = ob.levant_lipschitz
+        st[K.R_NOISE_ENC] = np.deg2rad(sc.noise.encoder_deg)
+        st[K.R_NOISE_FORCE] = sc.noise.force_N
+        st[K.R_NOISE_P] = sc.noise.pressure_Pa
+        inputs[name] = K.KernelInput(
+            plant.arm.data, actuator_table(list(plant.actuators)), wall,
+            model.arm.data, actuator_table(list(model.actuators)), wall.copy(),
+            traj, counts, _fault_table(sc), eso_d, fb.array(), imp,
+            levant_gains(ob.levant_order), det_params, cfg, st, off)
+    n_save = n_steps // t.save_every + 1
+    return SimulationSetup(sc, plant, model, n_steps, n_save, x0, inputs, width)
+
+
+def _buffers(setup: SimulationSetup, inp) -> K.KernelBuffers:
+    n = setup.model.arm.n
+    N = setup.model.arm.n_links
+    _, det_state = make_detector(JumpHoldGains(), 0.0, 1e-3, n)
+    order = inp.levant_lambdas.shape[0] - 1
+    z = np.zeros
+    return K.KernelBuffers(
+        pw=make_plant_work(setup.plant.arm.data, n), wk_m=make_arm_work(N, n),
+        wk_ik=make_arm_work(N, n), x=setup.x0.copy(), u=z(n), z=z((n, 3)), zf2=z(3),
+        zl=z((n, 2)), lev=z((n, order + 1)), imp_st=z(9), det_st=det_state,
+        fault_state=z(inp.faults.shape[0]), M=z((n, n)), C=z((n, n)), L=z((n, n)),
+        J=z((3, n)), A=z((n, n)), vn=z((14, n)), ve=z((5, n)), v3=z((12, 3)),
+        ctrl=z((6, n)), out=np.full((setup.n_save, setup.width), np.nan),
+        status=np.zeros(3, dtype=np.int64), t_fail=z(1))
+
+
+def _state_name(setup: SimulationSetup, index: int) -> str:
+    n = setup.model.arm.n
+    names = setup.model.joint_names
+    for key, sl in state_slices(n).items():
+        if sl.start <= index < sl.stop:
+            return f"{key}[{names[index - sl.start]}]"
+    return f"state[{index}]"
+
+
+def run_variant(setup: SimulationSetup, name: str,
+                progress: Callable[[float], None] | None = None) -> dict:
+    """Run one variant; returns buffers' output rows, status and wall time."""
+    inp = setup.inputs[name]
+    buf = _buffers(setup, inp)
+    K.run_kernel(inp, buf, 0, 0, 0)  # compile (or load the cache) outside the timing
+    chunk = max(1, setup.n_steps // 50)
+    chunk = (chunk // inp.config[K.C_SAVE_EVERY] + 1) * inp.config[K.C_SAVE_EVERY] \
+        * inp.config[K.C_CTRL_EVERY]
+    row = 0
+    wall = 0.0
+    step = 0
+    while step <= setup.n_steps:
+        t0 = _time.perf_counter()
+        row = K.run_kernel(inp, buf, step, step + chunk, row)
+        wall += _time.perf_counter() - t0
+        step += chunk
+        if progress is not None:
+            progress(min(1.0, step / max(setup.n_steps, 1)))
+        if buf.status[0] != K.ST_OK:
+            break
+    code = int(buf.status[0])
+    if code == K.ST_OK:
+        message = "completed"
+        t_fail = None
+    else:
+        t_fail = float(buf.t_fail[0])
+        what = {K.ST_NONFINITE: "non-finite state", K.ST_BOUNDS: "physical bounds left",
+                K.ST_IK: "inverse kinematics failed (target out of reach)",
+                K.ST_MASS: "mass matrix not positive definite"}[code]
+        state = _state_name(setup, int(buf.status[2])) if code in (
+            K.ST_NONFINITE, K.ST_BOUNDS) else ""
+        message = f"{what} at t = {t_fail:.6g} s" + (f" ({state})" if state else "") + \
+            f"; state = {np.array2string(buf.x, precision=4)}"
+    return {"out": buf.out[:max(row, 1)], "rows": row, "status": STATUS_TEXT[code],
+            "message": message, "time": t_fail, "wall_time_s": wall}
+
+
+def _to_dataset(setup: SimulationSetup, results: dict) -> xr.Dataset:
+    n = setup.model.arm.n
+    off, _ = S.offsets(n)
+    t = np.arange(setup.n_save) * setup.scenario.time.dt * setup.scenario.time.save_every
+    names = list(results)
+    data = {}
+    for k, (sig, kind, units, long_name) in enumerate(S.SIGNALS):
+        size = {"joint": n, "axis": 3, "scalar": 1}[kind]
+        arr = np.full((len(names), setup.n_save, size), np.nan)
+        for v, name in enumerate(names):
+            out = results[name]["out"]
+            rows = results[name]["rows"]
+            arr[v, :rows] = out[:rows, off[k]:off[k] + size]
+        dims = ("variant", "time") + ({"joint": ("joint",), "axis": ("axis",),
+                                       "scalar": ()}[kind])
+        values = arr if kind != "scalar" else arr[..., 0]
+        data[sig] = xr.Variable(dims, values, {"units": units, "long_name": long_name})
+    sc = setup.scenario
+    ds = xr.Dataset(data, coords={"variant": names, "time": ("time", t, {"units": "s"}),
+                                  "joint": list(setup.model.joint_names), "axis": list(AXES)})
+    ds.attrs.update(
+        scenario=sc.name, dt=sc.time.dt, t_end=sc.time.t_end, mode=sc.trajectory.mode,
+        status=json.dumps({k: {"status": r["status"], "message": r["message"], "time": r["time"]}
+                           for k, r in results.items()}),
+        wall_time_s=json.dumps({k: r["wall_time_s"] for k, r in results.items()}),
+        variant_labels=json.dumps({k: sc.variants[k].label or k for k in names}),
+        wall_offset=sc.environment.offset_m if sc.environment.enabled else np.nan,
+        steps=setup.n_steps,
+    )
+    return ds
+
+
+def simulate(scenario: Scenario | str, *, dt: float | None = None, t_end: float | None = None,
+             variant: str | None = None,
+             progress: Callable[[str, float], None] | None = None) -> xr.Dataset:
+    """Run the scenario's variants (or one) and return the results as a Dataset."""
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    setup = build_setup(sc, dt=dt, t_end=t_end, variant=variant)
+    results = {}
+    for name in setup.inputs:
+        cb = (lambda f, _n=name: progress(_n, f)) if progress is not None else None
+        results[name] = run_variant(setup, name, cb)
+    return _to_dataset(setup, results)

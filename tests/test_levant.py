@@ -1,0 +1,118 @@
+"""Levant's robust exact differentiator (Remark 1): exactness, discretisation and noise laws."""
+
+import numpy as np
+import pytest
+
+from hydroftc.estimation.levant import (
+    levant_differentiate,
+    levant_gains,
+    nb_levant_step,
+    nb_levant_step_taylor,
+)
+
+
+def _errors(z, t, t_after):
+    """Max |z_i - sin^(i)(t)| for t >= t_after, i = 0, 1, 2."""
+    m = t >= t_after
+    exact = [np.sin(t[m]), np.cos(t[m]), -np.sin(t[m])]
+    return np.array([np.max(np.abs(z[m, i] - exact[i])) for i in range(3)])
+
+
+def test_gain_table_levant_2003():
+    # lam_0 = 1.1, lam_1 = 1.5, lam_2 = 2, ... in state order (z_0 first)
+    np.testing.assert_array_equal(levant_gains(1), [1.5, 1.1])
+    np.testing.assert_array_equal(levant_gains(2), [2.0, 1.5, 1.1])
+    np.testing.assert_array_equal(levant_gains(5), [8.0, 5.0, 3.0, 2.0, 1.5, 1.1])
+
+
+@pytest.mark.parametrize("discretization", ["euler", "taylor"])
+def test_sine_converges_in_finite_time(discretization):
+    """sin t, dt = 1e-3, order 2, L = 2 >= |f'''|: f' error < 1e-2 after a finite time."""
+    dt = 1e-3
+    t = np.arange(0.0, 12.0, dt)
+    z = levant_differentiate(np.sin(t), dt, order=2, lipschitz=2.0, discretization=discretization)
+    assert z.shape == (t.size, 3)
+    assert z[0, 0] == 0.0 and z[0, 1] == 0.0  # z_0 = f(0), others 0: initial f' error 1
+    e1 = np.abs(z[:, 1] - np.cos(t))
+    last_bad = t[np.nonzero(e1 >= 1e-2)[0][-1]]
+    assert last_bad < 5.0  # converged within 5 s and stays converged
+    err = _errors(z, t, 5.0)
+    assert err[1] < 1e-2
+    assert err[2] < 5e-2
+
+
+def test_discretisation_order_noise_free():
+    """Without noise, f' error ~ dt^2 with the Taylor scheme, ~ dt/2 |f''| with Euler."""
+    e = {}
+    for disc in ("euler", "taylor"):
+        for dt in (1e-2, 1e-3):
+            t = np.arange(0.0, 12.0, dt)
+            z = levant_differentiate(np.sin(t), dt, 2, 2.0, discretization=disc)
+            e[disc, dt] = _errors(z, t, 8.0)
+    slope = {d: np.log10(e[d, 1e-2][1] / e[d, 1e-3][1]) for d in ("euler", "taylor")}
+    assert abs(slope["taylor"] - 2.0) < 0.15
+    assert abs(slope["euler"] - 1.0) < 0.1
+    assert e["euler", 1e-3][1] == pytest.approx(0.5e-3, rel=0.1)  # half-step lag
+
+
+@pytest.mark.parametrize(("discretization", "dt"), [("taylor", 1e-4), ("euler", 2e-5)])
+def test_noise_accuracy_law(discretization, dt):
+    """Levant (2003), accuracy theorem: with noise |f - f0| <= eps the order-k differentiator has
+    |z_i - f0^(i)| ~ eps^((k+1-i)/(k+1)). Here k = 2, uniform noise of amplitude eps in
+    [1e-6, 1e-3], dt fixed and small enough that the noise term dominates the
+    discretisation term; the fitted log-log slopes of the max error (t >= 6 s) are 1, 2/3,
+    1/3 within 0.08."""
+    k = 2
+    rng = np.random.default_rng(0)
+    eps_values = np.logspace(-6, -3, 7)
+    t = np.arange(0.0, 12.0, dt)
+    errs = []
+    for eps in eps_values:
+        f = np.sin(t) + rng.uniform(-eps, eps, t.size)
+        z = levant_differentiate(f, dt, k, 2.0, discretization=discretization)
+        errs.append(_errors(z, t, 6.0))
+    errs = np.array(errs)
+    for i in range(k + 1):
+        slope = np.polyfit(np.log(eps_values), np.log(errs[:, i]), 1)[0]
+        assert abs(slope - (k + 1 - i) / (k + 1)) < 0.08, (i, slope)
+
+
+@pytest.mark.parametrize(
+    ("step", "discretization"), [(nb_levant_step, "euler"), (nb_levant_step_taylor, "taylor")]
+)
+def test_step_function_matches_batch(step, discretization):
+    dt, L = 1e-3, 3.0
+    t = np.arange(0.0, 2.0, dt)
+    f = np.sin(3 * t) + 0.1 * t**2
+    batch = levant_differentiate(f, dt, 3, L, discretization=discretization)
+    z = np.zeros(4)
+    z[0] = f[0]
+    lam = levant_gains(3)
+    for j in range(t.size):
+        np.testing.assert_array_equal(z, batch[j])
+        step(z, f[j], dt, L, lam)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"order": 0}, "order"),
+        ({"order": 2.5}, "order"),
+        ({"dt": 0.0}, "dt"),
+        ({"dt": -1e-3}, "dt"),
+        ({"dt": float("nan")}, "dt"),
+        ({"lipschitz": 0.0}, "lipschitz"),
+        ({"lipschitz": -1.0}, "lipschitz"),
+        ({"samples": [0.0, float("nan"), 1.0]}, "samples"),
+        ({"samples": [0.0, float("inf")]}, "samples"),
+        ({"samples": []}, "samples"),
+        ({"order": 6}, "order"),  # beyond the gain table without explicit gains
+        ({"gains": [1.0, 2.0]}, "gains"),
+        ({"discretization": "rk4"}, "discretization"),
+    ],
+)
+def test_bad_input_names_argument(kwargs, name):
+    args = {"samples": np.zeros(10), "dt": 1e-3, "order": 2, "lipschitz": 1.0}
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=name):
+        levant_differentiate(**args)
