@@ -1,0 +1,11 @@
+"""hydroftc: sensor-fault estimation and fault-tolerant control of n-DOF hydraulic arms.
+
+Reproduces and extends Truong et al., "A Robust Observer for Sensor Faults Estimation on
+n-DOF Manipulator in Constrained Framework Environment" (IEEE Access).
+"""
+
+from .scenario import Scenario as Scenario
+from .scenario import load_scenario as load_scenario
+from .simulate.runner import simulate as simulate
+
+__all__ = ["Scenario", "load_scenario", "simulate"]

@@ -53,7 +53,7 @@ def constant(value: float) -> Channel:
 
 def ramp(start: float, rate: float, t_start: float = 0.0, t_end: float | None = None) -> Channel:
     """``start`` until ``t_start``, then slope ``rate``; held after ``t_end``."""
-    segs = [_seg(t_start, KIND_POLY, [start, rate])]
+    segs = [_seg(0.0, KIND_POLY, [start]), _seg(t_start, KIND_POLY, [start, rate])]
     if t_end is not None:
         segs.append(_seg(t_end, KIND_POLY, [start + rate * (t_end - t_start)]))
     return np.stack(segs)
@@ -69,7 +69,8 @@ def cubic_point_to_point(x0: float, xf: float, tf: float, t0: float = 0.0) -> Ch
     if tf <= 0:
         raise ValueError("tf: must be > 0")
     dx = xf - x0
-    return np.stack([_seg(t0, KIND_POLY, [x0, 0.0, 3 * dx / tf**2, -2 * dx / tf**3]),
+    return np.stack([_seg(min(t0, 0.0), KIND_POLY, [x0]),
+                     _seg(t0, KIND_POLY, [x0, 0.0, 3 * dx / tf**2, -2 * dx / tf**3]),
                      _seg(t0 + tf, KIND_POLY, [xf])])
 
 
@@ -78,7 +79,8 @@ def quintic_point_to_point(x0: float, xf: float, tf: float, t0: float = 0.0) -> 
     if tf <= 0:
         raise ValueError("tf: must be > 0")
     dx = xf - x0
-    return np.stack([_seg(t0, KIND_POLY, [x0, 0, 0, 10 * dx / tf**3, -15 * dx / tf**4,
+    return np.stack([_seg(min(t0, 0.0), KIND_POLY, [x0]),
+                     _seg(t0, KIND_POLY, [x0, 0, 0, 10 * dx / tf**3, -15 * dx / tf**4,
                                           6 * dx / tf**5]),
                      _seg(t0 + tf, KIND_POLY, [xf])])
 

@@ -32,7 +32,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, jit_inline
 
 __all__ = ["ArmData", "ArmWork", "SerialArm", "make_arm_work"]
 
@@ -97,7 +97,7 @@ def _cross(a0, a1, a2, b0, b1, b2):
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
-@jit
+@jit_inline
 def nb_kinematics(arm, q, wk):
     """Frame poses, COM positions and world inertias at joint angles ``q`` (n,)."""
     dh = arm.dh
@@ -157,7 +157,7 @@ def nb_kinematics(arm, q, wk):
                 Iw[i, s, r] = acc
 
 
-@jit
+@jit_inline
 def nb_rnea(arm, wk, qd, qdd, with_gravity, tau):
     """Inverse dynamics ``tau = M qdd + C qd + G`` (G only if ``with_gravity``), eq. (4).
 
@@ -260,30 +260,82 @@ def nb_rnea(arm, wk, qd, qdd, with_gravity, tau):
             tau[k] = R[i, 0, 2] * mx + R[i, 1, 2] * my + R[i, 2, 2] * mz
 
 
-@jit
+@jit_inline
 def nb_mass_matrix(arm, wk, M):
-    """Joint-space inertia ``M(q)`` (n, n), Property 2; needs `nb_kinematics`."""
-    n = M.shape[0]
-    zero = wk.tmp_n[0]
-    e = wk.tmp_n[1]
-    col = wk.tmp_n[2]
-    for j in range(n):
-        zero[j] = 0.0
-    for j in range(n):
-        for k in range(n):
-            e[k] = 0.0
-        e[j] = 1.0
-        nb_rnea(arm, wk, zero, e, False, col)
-        for k in range(n):
-            M[k, j] = col[k]
-    for j in range(n):  # exact symmetry (RNEA is symmetric to rounding)
-        for k in range(j + 1, n):
-            s = 0.5 * (M[j, k] + M[k, j])
-            M[j, k] = s
-            M[k, j] = s
+    """Joint-space inertia ``M(q)`` (n, n), Property 2; needs `nb_kinematics`.
+
+    Composite-rigid-body algorithm in the base frame: for joint j with axis ``z_j`` at
+    ``o_j`` and the composite body of links j..N (mass ``m``, COM ``c``, inertia ``I``
+    about ``c``), unit acceleration of joint j needs the force ``f = m z_j x (c - o_j)``
+    and the moment about ``c`` ``I z_j``; ``M[i, j] = z_i . (I z_j + (c - o_i) x f)`` for
+    joints i <= j.
+    """
+    N = arm.dh.shape[0]
+    active = arm.active
+    mass = arm.mass
+    R = wk.R
+    o = wk.o
+    cpos = wk.c
+    Iw = wk.Iw
+    # composite quantities accumulated from the tip: mass, first moment, inertia about origin
+    mc = 0.0
+    sx = sy = sz = 0.0  # sum m_k c_k
+    J00 = J01 = J02 = J11 = J12 = J22 = 0.0  # sum (I_k + m_k ([c]^T [c])) about the base origin
+    for j in range(N - 1, -1, -1):
+        m = mass[j]
+        cx = cpos[j, 0]
+        cy = cpos[j, 1]
+        cz = cpos[j, 2]
+        mc += m
+        sx += m * cx
+        sy += m * cy
+        sz += m * cz
+        J00 += Iw[j, 0, 0] + m * (cy * cy + cz * cz)
+        J11 += Iw[j, 1, 1] + m * (cx * cx + cz * cz)
+        J22 += Iw[j, 2, 2] + m * (cx * cx + cy * cy)
+        J01 += Iw[j, 0, 1] - m * cx * cy
+        J02 += Iw[j, 0, 2] - m * cx * cz
+        J12 += Iw[j, 1, 2] - m * cy * cz
+        kj = active[j]
+        if kj < 0:
+            continue
+        zx = R[j, 0, 2]
+        zy = R[j, 1, 2]
+        zz = R[j, 2, 2]
+        ox = o[j, 0]
+        oy = o[j, 1]
+        oz = o[j, 2]
+        # linear momentum rate of the composite body: f = z x (s - m o)
+        fx, fy, fz = _cross(zx, zy, zz, sx - mc * ox, sy - mc * oy, sz - mc * oz)
+        # moment about the base origin: J z + s x (z x (-o)) ... written as
+        # n_0 = J_0 z - (m o) x (z x (s/m - o)) ... use n_0 = J_0 z + o x f - (m o) x ... :
+        # the moment about the base origin of a body rotating about the axis (z, o) is
+        # J_0 z - [s]x [o]x z + ... ; we evaluate it directly from the definition:
+        #   n_0 = sum_k I_k z + m_k c_k x (z x (c_k - o)) = J_0 z - s x (z x o) + ... below
+        jzx = J00 * zx + J01 * zy + J02 * zz
+        jzy = J01 * zx + J11 * zy + J12 * zz
+        jzz = J02 * zx + J12 * zy + J22 * zz
+        # sum_k m_k c_k x (z x (-o)) = -(s x (z x o))
+        zox, zoy, zoz = _cross(zx, zy, zz, ox, oy, oz)
+        t = _cross(sx, sy, sz, zox, zoy, zoz)
+        nx = jzx - t[0]
+        ny = jzy - t[1]
+        nz = jzz - t[2]
+        for i in range(j + 1):
+            ki = active[i]
+            if ki < 0:
+                continue
+            # moment about o_i: n_0 - o_i x f
+            ix = o[i, 0]
+            iy = o[i, 1]
+            iz = o[i, 2]
+            of = _cross(ix, iy, iz, fx, fy, fz)
+            val = R[i, 0, 2] * (nx - of[0]) + R[i, 1, 2] * (ny - of[1]) + R[i, 2, 2] * (nz - of[2])
+            M[ki, kj] = val
+            M[kj, ki] = val
 
 
-@jit
+@jit_inline
 def nb_gravity(arm, wk, G):
     """Gravity torque ``G(q)`` (n,); needs `nb_kinematics`."""
     n = G.shape[0]
@@ -293,7 +345,7 @@ def nb_gravity(arm, wk, G):
     nb_rnea(arm, wk, zero, zero, True, G)
 
 
-@jit
+@jit_inline
 def nb_bias(arm, wk, qd, h):
     """``h = C(q, qd) qd + G(q)`` (n,); needs `nb_kinematics`."""
     n = h.shape[0]
@@ -334,6 +386,35 @@ def nb_coriolis(arm, wk, qd, C):
 
 
 @jit
+def nb_passivity_torque(arm, wk, qd, v, a, out):
+    """``M(q) a + C(q, qd) v + G(q)`` (n,) with the Christoffel C, in four RNEA passes.
+
+    ``C(q, qd) v = (h(qd + v) - h(qd) - h(v)) / 2`` (bilinear form of the velocity product)
+    and ``M a + G = RNEA(q, 0, a)``; the FBSMC's (30) needs exactly this. Uses ``wk.tmp_n``
+    rows 0-3; needs `nb_kinematics`.
+    """
+    n = out.shape[0]
+    zero = wk.tmp_n[0]
+    w = wk.tmp_n[1]
+    hw = wk.tmp_n[2]
+    for j in range(n):
+        zero[j] = 0.0
+        w[j] = qd[j] + v[j]
+    nb_rnea(arm, wk, w, zero, False, hw)
+    for j in range(n):
+        out[j] = 0.5 * hw[j]
+    nb_rnea(arm, wk, qd, zero, False, hw)
+    for j in range(n):
+        out[j] -= 0.5 * hw[j]
+    nb_rnea(arm, wk, v, zero, False, hw)
+    for j in range(n):
+        out[j] -= 0.5 * hw[j]
+    nb_rnea(arm, wk, zero, a, True, hw)
+    for j in range(n):
+        out[j] += hw[j]
+
+
+@jit_inline
 def nb_fk(arm, wk, x):
     """End-effector position (origin of the last DH frame) (3,); needs `nb_kinematics`."""
     N = arm.dh.shape[0]
@@ -341,7 +422,7 @@ def nb_fk(arm, wk, x):
         x[r] = wk.o[N, r]
 
 
-@jit
+@jit_inline
 def nb_jacobian(arm, wk, J):
     """Position Jacobian ``d fk / d q`` (3, n): column = ``z_{i-1} x (o_N - o_{i-1})``."""
     N = arm.dh.shape[0]
@@ -375,7 +456,7 @@ def nb_jacobian_dot_qd(arm, wk, qd, out):
         out[r] = wk.a[N, r]
 
 
-@jit
+@jit_inline
 def nb_cholesky_solve(A, b, x, L):
     """Solve ``A x = b`` for symmetric positive definite A (n, n), using buffer L (n, n).
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, jit_inline
 
 __all__ = ["Wall", "nb_contact_force", "E_N"]
 
@@ -57,7 +57,7 @@ class Wall:
                          self.friction, self.v_eps, 1.0 if self.enabled else 0.0])
 
 
-@jit
+@jit_inline
 def nb_contact_force(env, X, V, F):
     """Write the contact force (3,) at end-effector position X and velocity V; return p."""
     F[0] = 0.0

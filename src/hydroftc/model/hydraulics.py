@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, jit_inline
 
 __all__ = [
     "ActuatorSpec",
@@ -177,7 +177,7 @@ def _geometry_py(r, q):
 
 
 
-@jit
+@jit_inline
 def nb_geometry(hyd, i, q):
     """Actuator displacement ``x_a`` and ``dx_a/dq`` (the paper's ``J_a``) of joint i."""
     if hyd[i, H_KIND] == KIND_ROTARY:
@@ -191,7 +191,7 @@ def nb_geometry(hyd, i, q):
     return L - hyd[i, H_LRET], r1 * r2 * np.sin(ang) / L
 
 
-@jit
+@jit_inline
 def _signed_root(dp, dp_lam):
     """sign(dp) sqrt(|dp|), linear for |dp| < dp_lam (continuous at dp_lam)."""
     if dp >= dp_lam:
@@ -201,7 +201,7 @@ def _signed_root(dp, dp_lam):
     return dp / np.sqrt(dp_lam)
 
 
-@jit
+@jit_inline
 def saturate(u, umax):
     if u > umax:
         return umax
@@ -210,7 +210,7 @@ def saturate(u, umax):
     return u
 
 
-@jit
+@jit_inline
 def nb_valve_flows(hyd, i, u, p1, p2):
     """Flows (7): ``Q1`` into chamber 1 and ``Q2`` out of chamber 2, m^3/s."""
     xv = hyd[i, H_KV] * saturate(u, hyd[i, H_UMAX])
@@ -223,7 +223,7 @@ def nb_valve_flows(hyd, i, u, p1, p2):
     return k * _signed_root(p1 - pt, lam), k * _signed_root(ps - p2, lam)
 
 
-@jit
+@jit_inline
 def nb_chamber_rates(hyd, i, q, qd, u, p1, p2):
     """Chamber pressure rates (6) with the cavitation/relief limits; returns (P1', P2')."""
     xa, dxdq = nb_geometry(hyd, i, q)
@@ -243,7 +243,7 @@ def nb_chamber_rates(hyd, i, q, qd, u, p1, p2):
     return r1, r2
 
 
-@jit
+@jit_inline
 def nb_torque(hyd, i, q, p1, p2):
     """Joint torque (5): ``dx_a/dq (A1 P1 - A2 P2)``, N m."""
     _, dxdq = nb_geometry(hyd, i, q)

@@ -19,7 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, jit_inline
 from .arm import (
     ArmData,
     ArmWork,
@@ -63,6 +63,8 @@ class PlantWork(NamedTuple):
     xs: np.ndarray  # (4n,) RK4 stage state
     flag: np.ndarray  # (1,) int64: 1 when M was not positive definite
     damping: np.ndarray  # (n,) viscous joint friction of the active joints
+    q: np.ndarray  # (n,) copies of the state's q and qd
+    qd: np.ndarray
 
 
 def make_plant_work(arm: ArmData, n: int) -> PlantWork:
@@ -74,44 +76,59 @@ def make_plant_work(arm: ArmData, n: int) -> PlantWork:
             damping[arm.active[i]] = arm.damping[i]
     return PlantWork(make_arm_work(N, n), z((n, n)), z((n, n)), z((3, n)), z(n), z(n), z(n),
                      z(3), z(3), z(3), z(n), z(n), z(4 * n), z(4 * n), z(4 * n), z(4 * n),
-                     z(4 * n), np.zeros(1, dtype=np.int64), damping)
+                     z(4 * n), np.zeros(1, dtype=np.int64), damping, z(n), z(n))
 
 
 
 
-@jit
+@jit_inline
 def nb_plant_rhs(arm, hyd, env, pw, x, u, dx):
     """Plant right-hand side; also leaves X, V, F, tau of this state in `pw`."""
     n = u.shape[0]
+    # named-tuple fields are read once: each access inside a loop costs a refcount pair
     wk = pw.arm
-    q = x[0:n]
-    qd = x[n:2 * n]
+    M = pw.M
+    J = pw.J
+    h = pw.h
+    X = pw.X
+    V = pw.V
+    F = pw.F
+    tau = pw.tau
+    rhs = pw.rhs
+    qdd = pw.qdd
+    tau_dist = pw.tau_dist
+    damping = pw.damping
+    q = pw.q
+    qd = pw.qd
+    for i in range(n):
+        q[i] = x[i]
+        qd[i] = x[n + i]
     nb_kinematics(arm, q, wk)
-    nb_mass_matrix(arm, wk, pw.M)
-    nb_bias(arm, wk, qd, pw.h)
-    nb_jacobian(arm, wk, pw.J)
-    nb_fk(arm, wk, pw.X)
+    nb_mass_matrix(arm, wk, M)
+    nb_bias(arm, wk, qd, h)
+    nb_jacobian(arm, wk, J)
+    nb_fk(arm, wk, X)
     for r in range(3):
         v = 0.0
         for j in range(n):
-            v += pw.J[r, j] * qd[j]
-        pw.V[r] = v
-    nb_contact_force(env, pw.X, pw.V, pw.F)
+            v += J[r, j] * qd[j]
+        V[r] = v
+    nb_contact_force(env, X, V, F)
     for i in range(n):
         p1 = x[2 * n + i]
         p2 = x[3 * n + i]
-        pw.tau[i] = nb_torque(hyd, i, q[i], p1, p2)
+        tau[i] = nb_torque(hyd, i, q[i], p1, p2)
         r1, r2 = nb_chamber_rates(hyd, i, q[i], qd[i], u[i], p1, p2)
         dx[2 * n + i] = r1
         dx[3 * n + i] = r2
     for i in range(n):
-        jtf = pw.J[0, i] * pw.F[0] + pw.J[1, i] * pw.F[1] + pw.J[2, i] * pw.F[2]
-        pw.rhs[i] = pw.tau[i] + jtf - pw.h[i] - pw.damping[i] * qd[i] - pw.tau_dist[i]
-    if not nb_cholesky_solve(pw.M, pw.rhs, pw.qdd, pw.L):
+        jtf = J[0, i] * F[0] + J[1, i] * F[1] + J[2, i] * F[2]
+        rhs[i] = tau[i] + jtf - h[i] - damping[i] * qd[i] - tau_dist[i]
+    if not nb_cholesky_solve(M, rhs, qdd, pw.L):
         pw.flag[0] = 1
     for i in range(n):
         dx[i] = qd[i]
-        dx[n + i] = pw.qdd[i]
+        dx[n + i] = qdd[i]
 
 
 @jit
@@ -119,15 +136,19 @@ def nb_rk4_step(arm, hyd, env, pw, x, u, dt):
     """Advance the plant state `x` in place by one classical RK4 step with ZOH input u."""
     m = x.shape[0]
     xs = pw.xs
-    nb_plant_rhs(arm, hyd, env, pw, x, u, pw.k1)
+    k1 = pw.k1
+    k2 = pw.k2
+    k3 = pw.k3
+    k4 = pw.k4
+    nb_plant_rhs(arm, hyd, env, pw, x, u, k1)
     for j in range(m):
-        xs[j] = x[j] + 0.5 * dt * pw.k1[j]
-    nb_plant_rhs(arm, hyd, env, pw, xs, u, pw.k2)
+        xs[j] = x[j] + 0.5 * dt * k1[j]
+    nb_plant_rhs(arm, hyd, env, pw, xs, u, k2)
     for j in range(m):
-        xs[j] = x[j] + 0.5 * dt * pw.k2[j]
-    nb_plant_rhs(arm, hyd, env, pw, xs, u, pw.k3)
+        xs[j] = x[j] + 0.5 * dt * k2[j]
+    nb_plant_rhs(arm, hyd, env, pw, xs, u, k3)
     for j in range(m):
-        xs[j] = x[j] + dt * pw.k3[j]
-    nb_plant_rhs(arm, hyd, env, pw, xs, u, pw.k4)
+        xs[j] = x[j] + dt * k3[j]
+    nb_plant_rhs(arm, hyd, env, pw, xs, u, k4)
     for j in range(m):
-        x[j] += dt / 6.0 * (pw.k1[j] + 2.0 * pw.k2[j] + 2.0 * pw.k3[j] + pw.k4[j])
+        x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])

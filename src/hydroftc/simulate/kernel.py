@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, jit_entry
 from ..control.fbsmc import nb_sign
 from ..control.ik import nb_ik_step
 from ..control.impedance import nb_impedance_step
@@ -28,12 +28,11 @@ from ..faults import nb_fault_values
 from ..model.arm import (
     nb_bias,
     nb_cholesky_solve,
-    nb_coriolis,
     nb_fk,
-    nb_gravity,
     nb_jacobian,
     nb_kinematics,
     nb_mass_matrix,
+    nb_passivity_torque,
 )
 from ..model.environment import E_KE, E_NX, E_NY, E_NZ, E_OFFSET, E_ON, nb_contact_force
 from ..model.hydraulics import (
@@ -158,7 +157,7 @@ def _model_force(inp, buf, q, out):
         out[2] = env[E_KE] * pen * env[E_NZ]
 
 
-@jit
+@jit_entry
 def run_kernel(inp, buf, step0, step1, row0):
     """Run plant steps ``step0 <= step < step1`` of ``config[C_STEPS]``; returns rows saved.
 
@@ -348,11 +347,6 @@ def run_kernel(inp, buf, step0, step1, row0):
                     x1d[j] = q_ref[j]
             # ---- FBSMC (27)-(31) -------------------------------------------------------
             wk = buf.wk_m
-            nb_kinematics(inp.arm_m, q_c, wk)
-            nb_mass_matrix(inp.arm_m, wk, buf.M)
-            nb_coriolis(inp.arm_m, wk, qd_c, buf.C)
-            nb_gravity(inp.arm_m, wk, hvec)
-            nb_jacobian(inp.arm_m, wk, buf.J)
             for j in range(n):
                 e1 = q_c[j] - x1d[j]
                 e2 = qd_c[j] - x2d[j]
@@ -360,11 +354,12 @@ def run_kernel(inp, buf, step0, step1, row0):
                 s1v[j] = e2 + lam * e1
                 acc[j] = dx2d[j] - lam * e2  # x2s'
                 tmp[j] = x2d[j] - lam * e1  # x2s
+            nb_kinematics(inp.arm_m, q_c, wk)
+            nb_jacobian(inp.arm_m, wk, buf.J)
+            nb_passivity_torque(inp.arm_m, wk, qd_c, tmp, acc, hvec)  # M x2s' + C x2s + G
             for j in range(n):
                 tau_d = hvec[j] + delta_hat[j] - inp.fb[j, 1] * s1v[j] \
                     - inp.fb[j, 2] * np.tanh(s1v[j] / st[R_DELTA])
-                for k in range(n):
-                    tau_d += buf.M[j, k] * acc[k] + buf.C[j, k] * tmp[k]
                 for k in range(3):
                     tau_d -= buf.J[k, j] * F_c[k]
                 _, dxdq = nb_geometry(inp.hyd_m, j, q_c[j])

@@ -291,7 +291,7 @@ def run_variant(setup: SimulationSetup, name: str,
             "message": message, "time": t_fail, "wall_time_s": wall}
 
 
-def _to_dataset(setup: SimulationSetup, results: dict) -> xr.Dataset:
+def to_dataset(setup: SimulationSetup, results: dict) -> xr.Dataset:
     n = setup.model.arm.n
     off, _ = S.offsets(n)
     t = np.arange(setup.n_save) * setup.scenario.time.dt * setup.scenario.time.save_every
@@ -333,4 +333,4 @@ def simulate(scenario: Scenario | str, *, dt: float | None = None, t_end: float 
     for name in setup.inputs:
         cb = (lambda f, _n=name: progress(_n, f)) if progress is not None else None
         results[name] = run_variant(setup, name, cb)
-    return _to_dataset(setup, results)
+    return to_dataset(setup, results)
