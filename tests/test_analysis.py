@@ -424,3 +424,15 @@ def test_hurwitz_but_theorem_condition_fails():
     assert e["bounds"]["lyapunov_residual"] < 1e-9
     assert not e["bounds"]["condition_holds"] and e["bounds"]["gamma"] is None
     assert "condition fails" in format_report(res)
+
+
+def test_impedance_force_loop_routh_matches_roots():
+    """Routh-Hurwitz verdict of the PB-IC loop agrees with the polynomial roots; the paper's
+    printed case-2 gains (B = 100) are unstable, B = 300 is stable."""
+    from hydroftc.analysis.impedance import force_loop
+
+    paper = force_loop(10, 100, 500, 4, 60, 5000)
+    assert not paper["stable"] and paper["max_real"] > 0
+    assert abs(paper["routh_margin"] - 100 * 20500 / (10 * 60 * 5000)) < 1e-12
+    ours = force_loop(10, 300, 500, 4, 60, 5000)
+    assert ours["stable"] and ours["max_real"] < 0

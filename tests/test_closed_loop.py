@@ -29,22 +29,29 @@ def test_fault_free_free_motion_tracking(fault_free_case1):
         assert float(np.abs(ds.u.sel(variant=v)).max()) < 1.0  # below the 1 V saturation
 
 
-def test_sliding_surface_lyapunov_decreases_after_transient(fault_free_case1):
-    """V12 = 1/2 s1^T M s1 + 1/2 s2^T s2 (part of (32)) falls from its initial transient
-    and stays bounded: its 1-s average after the transient is below the first 10 ms one."""
+def test_sliding_surface_lyapunov_decreases_after_transient():
+    """V12 = 1/2 s1^T M s1 + 1/2 s2^T s2 (the s1, s2 part of (32)) after a disturbance: a
+    2 deg encoder step (the loop sees it until the detector absorbs it) kicks V12 up; it then
+    decays: on a 2-ms grid it falls over the next 30 ms, and within 0.2 s it is back in the
+    ultimately bounded ball it held before the disturbance (Theorem 3: UUB, not zero)."""
     from hydroftc.model.library import paper_3dof
 
-    ds = fault_free_case1.sel(variant="ftc_paper")
+    sc = load_scenario("case1").replace(**{
+        "time.save_every": 10,
+        "faults": [{"sensor": "encoder", "channel": 0, "kind": "step", "onset_s": 0.3,
+                    "magnitude": 2.0}]})
+    ds = simulate(sc, t_end=0.6, variant="ftc_best").sel(variant="ftc_best")
     arm = paper_3dof().arm
-    s1 = ds.s1.values
-    s2 = ds.s2.values
-    q = ds.q.values
+    s1, s2, q, t = ds.s1.values, ds.s2.values, ds.q.values, ds.time.values
     V = np.array([0.5 * s1[k] @ arm.mass_matrix(q[k]) @ s1[k] + 0.5 * s2[k] @ s2[k]
-                  for k in range(0, len(q), 10)])
-    t = ds.time.values[::10]
-    early = V[(t > 0) & (t < 0.01)].mean()
-    late = V[(t > 1.5)].mean()
-    assert late < early
+                  for k in range(len(t))])
+    after = t >= 0.3
+    k_peak = int(np.argmax(np.where(after, V, -np.inf)))
+    grid = V[k_peak:k_peak + 300:20]  # every 2 ms for 30 ms
+    assert np.all(np.diff(grid) < 0), grid
+    before = V[(t > 0.1) & (t < 0.3)].max()
+    assert V[k_peak] > 3 * before
+    assert V[(t > 0.5)].max() < 1.5 * before
 
 
 def test_fault_free_contact_force_tracking():
@@ -59,14 +66,20 @@ def test_fault_free_contact_force_tracking():
     assert m["force_rmse_N"] < 1.0, m["force_rmse_N"]
 
 
-def test_diverging_run_reports_time_state_and_keeps_partial_data():
-    """Absurd gains: status diverged, with the time and the state; samples before kept."""
-    sc = load_scenario("case1").replace(**{"controller.k2": 1e9, "controller.lambda": 1e6})
+@pytest.mark.parametrize("change,state", [
+    ({"trajectory.joint.0.amplitude_deg": 150.0}, "q[joint2]"),  # reference past the range
+    ({"model_mismatch.leakage_scale": 1e5}, "p"),  # absurd leakage: RK4 at 1e-5 s blows up
+])
+def test_diverging_run_reports_time_state_and_keeps_partial_data(change, state):
+    """A run that leaves its physical bounds stops with status diverged, the time and the
+    state; the samples before are kept (such scenarios pass the schema, not the physics)."""
+    sc = load_scenario("case1").replace(**change)
     ds = simulate(sc, t_end=1.0, variant="no_ftc")
     st = json.loads(ds.attrs["status"])["no_ftc"]
     assert st["status"] == "diverged"
     assert 0 < st["time"] < 1.0
-    assert "t =" in st["message"] and "state" in st["message"]
+    assert "t =" in st["message"] and "state =" in st["message"] and state in st["message"]
     q = ds.q.sel(variant="no_ftc").values
     finite = np.isfinite(q[:, 0])
     assert finite[0] and not finite[-1]
+    assert np.all(finite[ds.time.values < st["time"] - 1e-3])

@@ -108,10 +108,25 @@ def analyze(scenario: str, as_json: bool = typer.Option(False, "--json",
         report = run_analysis(arm, poses, gains, **kw)
     except (ScenarioError, ValueError) as err:
         _fail(str(err))
+    text_extra = ""
+    if sc.trajectory.mode == "task" and sc.environment.enabled:
+        from .analysis.impedance import force_loop
+
+        im = sc.impedance
+        fl = force_loop(im.D, im.B, im.K, im.KP, im.KI, sc.environment.stiffness_N_per_m)
+        report["impedance_force_loop"] = fl
+        verdict = "stable" if fl["stable"] else "UNSTABLE"
+        text_extra = (f"\nImpedance force loop (2)-(3) on the wall, perfect inner loop: {verdict}; "
+                      f"Routh margin B(K+KP Ke)/(D KI Ke) = {fl['routh_margin']:.3g} "
+                      f"(> 1 needed), slowest root real part {fl['max_real']:.3g} 1/s.")
+        paper = force_loop(10.0, 100.0, 500.0, 4.0, 60.0, 5000.0)
+        text_extra += (f"\nWith the paper's printed gains (B = 100) the margin is "
+                       f"{paper['routh_margin']:.3g}: "
+                       + ("stable." if paper["stable"] else "unstable."))
     if as_json:
         typer.echo(json.dumps(report, indent=2))
     else:
-        typer.echo(format_report(report))
+        typer.echo(format_report(report) + text_extra)
 
 
 def analysis_inputs(sc: Scenario):

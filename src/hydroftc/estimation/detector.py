@@ -155,3 +155,35 @@ def nb_detector_step(P, S, fault_est, force_fault_est):
     for k in range(3):
         m = max(m, abs(force_fault_est[k]))
     S.force_flag[0] = 1.0 if m > P.force_thr[0] else 0.0
+
+
+def run_offline(model, y: np.ndarray, x3: np.ndarray, h: float, gains: JumpHoldGains,
+                sigma_enc: float = 0.0, q0_velocity=None) -> dict:
+    """Re-run the jump-hold observer from recorded measurements alone (free motion).
+
+    model: `RobotModel` (nominal); y: (N, n) encoder readings and x3: (N, n) actuator
+    torque states from the pressure sensors, sampled every control step h. Returns
+    ``q_hat``, ``qd_hat``, ``fault`` (N, n): what the kernel computes in the loop, which
+    shows the estimator uses nothing the real controller lacks.
+    """
+    from ..model.hydraulics import _geometry_py, actuator_table
+
+    n = model.arm.n
+    params, state = make_detector(gains, sigma_enc, h, n)
+    tab = actuator_table(list(model.actuators))
+    N = y.shape[0]
+    out = {k: np.zeros((N, n)) for k in ("q_hat", "qd_hat", "fault")}
+    state.zj[:, 0] = y[0]
+    if q0_velocity is not None:
+        state.zj[:, 1] = q0_velocity
+    acc = np.zeros(n)
+    for k in range(N):
+        qc = y[k] - state.fhat
+        qdc = state.zj[:, 1].copy()
+        tau = np.array([_geometry_py(tab[j], qc[j])[1] * x3[k, j] for j in range(n)])
+        acc[:] = model.arm.forward_dynamics(qc, qdc, tau)
+        nb_jump_hold_step(params, state, y[k].copy(), acc)
+        out["q_hat"][k] = state.zj[:, 0]
+        out["qd_hat"][k] = state.zj[:, 1]
+        out["fault"][k] = state.fhat
+    return out

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._jit import jit, jit_inline
+from .._jit import jit_inline
 
 __all__ = ["Wall", "nb_contact_force", "E_N"]
 
