@@ -57,7 +57,7 @@ def test_case1_ftc_paper_reports_what_the_paper_eso_does(case1_ftc):
 
 @pytest.fixture(scope="module")
 def case2_run():
-    return simulate("case2", t_end=11.0)
+    return simulate("case2", t_end=18.0)
 
 
 def test_case2_no_ftc_force_exceeds_desired_by_the_fault(case2_run):
@@ -69,13 +69,56 @@ def test_case2_no_ftc_force_exceeds_desired_by_the_fault(case2_run):
     assert abs(excess - 10.0) < 1.0, excess
 
 
-def test_case2_ftc_paper_tracks_force_and_estimates_fault(case2_run):
-    """Figs. 8-9: real force within 1.5 N RMS over the constant-force phases, force-fault
-    estimate RMS below 0.5 N."""
+def _phase_metrics(ds, variant, t0, t1):
+    d = ds.sel(variant=variant, axis="z")
+    w = (d.time >= t0) & (d.time < t1)
+    f_rms = float(np.sqrt(((d.force - d.force_desired).where(w) ** 2).mean()))
+    e_rms = float(np.sqrt(((d.fault_force_est - d.fault_force).where(w) ** 2).mean()))
+    return f_rms, e_rms
+
+
+def test_case2_ftc_paper_first_force_phase(case2_run):
+    """Figs. 8-9, first force phase (30 N, 5-9 s, fault -10 N from 6 s): the paper's ESO
+    tracks the real force within 1.5 N RMS and estimates the fault within 0.5 N RMS."""
+    f_rms, e_rms = _phase_metrics(case2_run, "ftc_paper", 5.0, 9.0)
+    assert f_rms < 1.5 and e_rms < 0.5, (f_rms, e_rms)
+
+
+def test_case2_ftc_paper_second_phase_oscillates_at_the_analysed_contact_mode(case2_run):
+    """The analysis finds a lightly damped contact mode of the paper's ESO (A1 in contact,
+    ~45 rad/s, decay ~0.06 1/s). In the second force phase (15 N, 13.5-17 s) the real force
+    of ftc_paper oscillates at that frequency (within 10 %) and misses the 1.5 N claim."""
+    from hydroftc.analysis import analyze
+    from hydroftc.cli import analysis_inputs
+
+    ds = case2_run
+    f_rms, _ = _phase_metrics(ds, "ftc_paper", 13.5, 17.0)
+    assert f_rms > 1.5
+    d = ds.sel(variant="ftc_paper", axis="z")
+    w = (d.time >= 13.5) & (d.time < 17.0)
+    sig = (d.force - d.force.where(w).mean()).where(w, drop=True).values
+    dt = float(d.time[1] - d.time[0])
+    spec = np.abs(np.fft.rfft(sig * np.hanning(len(sig))))
+    freqs = np.fft.rfftfreq(len(sig), dt) * 2 * np.pi
+    omega_sim = freqs[1 + np.argmax(spec[1:])]
+    sc = load_scenario("case2")
+    arm, _, gains, kw = analysis_inputs(sc)
+    q_mid = ds.q.sel(variant="ftc_paper").sel(time=15.0, method="nearest").values
+    rep = analyze(arm, q_mid[None, :], gains, **kw)
+    eig = np.array(rep["eso"]["contact"]["eigenvalues"])
+    omega_lin = np.max(np.abs(eig[np.abs(eig[:, 0]) < 1.0, 1]))
+    assert abs(omega_sim - omega_lin) < 0.1 * omega_lin, (omega_sim, omega_lin)
+
+
+def test_case2_ftc_best_meets_the_claim_over_both_phases(case2_run):
+    """hydroftc's estimator: force RMS < 1.5 N and force-fault estimate RMS < 0.5 N over
+    both force phases, at least as good as the paper's ESO."""
     m = compute_metrics(case2_run)["variants"]
-    assert m["ftc_paper"]["force_rmse_N"] < 1.5, m["ftc_paper"]
-    assert m["ftc_paper"]["force_fault_estimate_rmse_N"] < 0.5, m["ftc_paper"]
-    assert m["ftc_best"]["force_rmse_N"] <= m["ftc_paper"]["force_rmse_N"] + 0.05
+    assert m["ftc_best"]["force_rmse_N"] < 1.5, m["ftc_best"]
+    assert m["ftc_best"]["force_fault_estimate_rmse_N"] < 0.5, m["ftc_best"]
+    assert m["ftc_best"]["force_rmse_N"] <= m["ftc_paper"]["force_rmse_N"]
+    assert m["ftc_best"]["force_fault_estimate_rmse_N"] <= \
+        m["ftc_paper"]["force_fault_estimate_rmse_N"]
 
 
 def _cli(*args, cwd=None):

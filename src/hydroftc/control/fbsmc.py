@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._jit import jit
+from .._validate import positive_gains
 
 __all__ = ["FbsmcGains", "X3D_DOT_METHODS"]
 
@@ -32,14 +33,7 @@ X3D_DOT_METHODS = {"difference": 0, "none": 1}
 
 
 def _pos(name, v, n):
-    a = np.asarray(v, dtype=float)
-    if a.ndim == 0:
-        a = np.full(n, float(a))
-    if a.shape != (n,):
-        raise ValueError(f"{name}: expected shape ({n},), got {a.shape}")
-    if not np.all(np.isfinite(a)) or np.any(a <= 0):
-        raise ValueError(f"{name}: gains must be positive and finite, got {a.tolist()}")
-    return a
+    return positive_gains(name, v, (n,))
 
 
 @dataclass(frozen=True)

@@ -37,9 +37,9 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from scipy.linalg import expm
 
 from .._jit import jit
+from .._validate import zoh
 
 __all__ = ["DetectorParams", "DetectorState", "JumpHoldGains", "make_detector"]
 
@@ -85,15 +85,6 @@ class DetectorState(NamedTuple):
     force_flag: np.ndarray  # (1,)
 
 
-def _zoh(A, B, h):
-    m, k = B.shape
-    aug = np.zeros((m + k, m + k))
-    aug[:m, :m] = A * h
-    aug[:m, m:] = B * h
-    E = expm(aug)
-    return E[:m, :m], E[:m, m:]
-
-
 def make_detector(g: JumpHoldGains, sigma_enc: float, h: float, n: int):
     w = g.omega
     l1, l2, l3 = 3 * w, 3 * w**2, w**3
@@ -101,8 +92,8 @@ def make_detector(g: JumpHoldGains, sigma_enc: float, h: float, n: int):
     B = np.array([[l1, 0.0], [l2, 1.0], [l3, 0.0]])
     Ao = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
     Bo = np.array([[0.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
-    Phi, Gam = _zoh(A, B, h)
-    Po, Go = _zoh(Ao, Bo, h)
+    Phi, Gam = zoh(A, B, h)
+    Po, Go = zoh(Ao, Bo, h)
     params = DetectorParams(Phi, Gam, Po, Go, np.array([g.threshold(sigma_enc)]),
                             np.array([g.force_threshold]),
                             np.array([int(g.n_confirm)], dtype=np.int64))

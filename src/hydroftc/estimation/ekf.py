@@ -82,10 +82,11 @@ class EkfGains:
     """Noise settings of the EKF; see the module docstring (all positive and finite)."""
 
     sigma_a: float = 0.5  # rad/s^2/sqrt(Hz): acceleration (model) uncertainty, qd block
-    sigma_f: float = 0.05  # rad/sqrt(s): random walk of the fault
+    sigma_f: float = 0.1  # rad/sqrt(s): random walk of the fault
     sigma_q: float = 1e-4  # rad/sqrt(s): tiny regulariser of the q block
     r_floor: float = 1e-10  # rad^2: added to sigma_enc^2 in R (noise-free measurements)
     fd_step: float = 1e-6  # rad and rad/s: central-difference step of the Jacobian
+    jacobian_every: int = 1  # control steps between Jacobian refreshes (cost option)
 
     def __post_init__(self):
         for name in ("sigma_a", "sigma_f", "sigma_q", "r_floor", "fd_step"):
@@ -96,6 +97,9 @@ class EkfGains:
                 ok = False
             if not ok:
                 raise ValueError(f"{name}: must be positive and finite, got {v!r}")
+        je = self.jacobian_every
+        if isinstance(je, bool) or not isinstance(je, int | np.integer) or je < 1:
+            raise ValueError(f"jacobian_every: must be an integer >= 1, got {je!r}")
 
 
 class EkfParams(NamedTuple):
@@ -103,6 +107,7 @@ class EkfParams(NamedTuple):
     qdiag: np.ndarray  # (3n,) diagonal of Q (already times h)
     r: np.ndarray  # (n,) measurement variances, rad^2
     fd: np.ndarray  # (1,) finite-difference step
+    jac_every: np.ndarray  # (1,) int64, steps between Jacobian refreshes
     damp: np.ndarray  # (n,) viscous joint damping of the nominal arm, N m s/rad
 
 
@@ -111,6 +116,7 @@ class EkfState(NamedTuple):
     P: np.ndarray  # (3n, 3n) covariance
     u_prev: np.ndarray  # (n,) tau_meas + tau_ext of the previous call
     primed: np.ndarray  # (1,) int64, 0 right after reset (no prediction on the first call)
+    jac_count: np.ndarray  # (1,) int64, predictions since the last Jacobian refresh
     innov: np.ndarray  # (n,) last innovation y - q_hat - f_hat (before the update)
     # work buffers (no allocation per step)
     T: np.ndarray  # (3n, 3n)
@@ -159,10 +165,13 @@ def make_ekf(gains: EkfGains, sigma_enc: float, h: float, n: int, arm_data):
                             np.full(n, gains.sigma_f**2)]) * h
     params = EkfParams(h=np.array([float(h)]), qdiag=qdiag,
                        r=np.full(n, float(sigma_enc) ** 2 + gains.r_floor),
-                       fd=np.array([gains.fd_step]), damp=damp)
+                       fd=np.array([gains.fd_step]),
+                       jac_every=np.array([int(gains.jacobian_every)], dtype=np.int64),
+                       damp=damp)
     m = 3 * n
     state = EkfState(
         x=np.zeros(m), P=np.eye(m), u_prev=np.zeros(n), primed=np.zeros(1, dtype=np.int64),
+        jac_count=np.zeros(1, dtype=np.int64),
         innov=np.zeros(n), T=np.zeros((m, m)), K=np.zeros((m, n)), W=np.zeros((m, n)),
         S=np.zeros((n, n)), LS=np.zeros((n, n)), M=np.zeros((n, n)), LM=np.zeros((n, n)),
         dadq=np.zeros((n, n)), dadqd=np.zeros((n, n)), a0=np.zeros(n), acc=np.zeros(n),
@@ -203,6 +212,7 @@ def reset(state: EkfState, y0, qd0, p_fault, p_q: float = 1e-6, p_qd: float = 1.
     state.u_prev[:] = 0.0
     state.innov[:] = 0.0
     state.primed[0] = 0
+    state.jac_count[0] = 0
 
 
 @jit_inline
@@ -240,8 +250,8 @@ def _chol_solve(L, b, x):
 
 
 @jit_inline
-def _model_jacobian(P, S, arm, wk, u):
-    """``a0 = a(x_q, x_qd, u)`` and the central-difference ``da/dq``, ``da/dqd``.
+def _model_jacobian(P, S, arm, wk, u, full):
+    """``a0 = a(x_q, x_qd, u)`` and, if ``full``, the central differences ``da/dq``, ``da/dqd``.
 
     2n + 1 kinematics/mass-matrix evaluations (q perturbations); the qd perturbations reuse
     the nominal configuration's factor. Returns False if a mass matrix is not SPD.
@@ -249,48 +259,61 @@ def _model_jacobian(P, S, arm, wk, u):
     n = u.shape[0]
     eps = P.fd[0]
     inv2 = 0.5 / eps
+    # bind the arrays once (attribute access inside loops costs reference counting)
     x = S.x
+    qb = S.qb
+    qdb = S.qdb
+    Mm = S.M
+    LM = S.LM
+    hb = S.hb
+    rhs = S.rhs
+    acc = S.acc
+    a0 = S.a0
+    dadq = S.dadq
+    dadqd = S.dadqd
+    damp = P.damp
     ok = True
-    for k in range(2 * n + 1):
+    n_pos = 2 * n + 1 if full else 1
+    for k in range(n_pos):
         jq = (k - 1) // 2  # perturbed joint (k >= 1)
         sq = 1.0 if (k % 2 == 1) else -1.0
         for i in range(n):
-            S.qb[i] = x[i]
+            qb[i] = x[i]
         if k >= 1:
-            S.qb[jq] += sq * eps
-        nb_kinematics(arm, S.qb, wk)
-        nb_mass_matrix(arm, wk, S.M)
-        if not _chol(S.M, S.LM):
+            qb[jq] += sq * eps
+        nb_kinematics(arm, qb, wk)
+        nb_mass_matrix(arm, wk, Mm)
+        if not _chol(Mm, LM):
             ok = False
             break
-        n_vel = 2 * n + 1 if k == 0 else 1
+        n_vel = 2 * n + 1 if (k == 0 and full) else 1
         for m in range(n_vel):
             jv = (m - 1) // 2
             sv = 1.0 if (m % 2 == 1) else -1.0
             for i in range(n):
-                S.qdb[i] = x[n + i]
+                qdb[i] = x[n + i]
             if m >= 1:
-                S.qdb[jv] += sv * eps
-            nb_bias(arm, wk, S.qdb, S.hb)
+                qdb[jv] += sv * eps
+            nb_bias(arm, wk, qdb, hb)
             for i in range(n):
-                S.rhs[i] = u[i] - S.hb[i] - P.damp[i] * S.qdb[i]
-            _chol_solve(S.LM, S.rhs, S.acc)
+                rhs[i] = u[i] - hb[i] - damp[i] * qdb[i]
+            _chol_solve(LM, rhs, acc)
             if k == 0:
                 if m == 0:
                     for i in range(n):
-                        S.a0[i] = S.acc[i]
+                        a0[i] = acc[i]
                 elif sv > 0.0:
                     for i in range(n):
-                        S.dadqd[i, jv] = S.acc[i]
+                        dadqd[i, jv] = acc[i]
                 else:
                     for i in range(n):
-                        S.dadqd[i, jv] = (S.dadqd[i, jv] - S.acc[i]) * inv2
+                        dadqd[i, jv] = (dadqd[i, jv] - acc[i]) * inv2
             elif sq > 0.0:
                 for i in range(n):
-                    S.dadq[i, jq] = S.acc[i]
+                    dadq[i, jq] = acc[i]
             else:
                 for i in range(n):
-                    S.dadq[i, jq] = (S.dadq[i, jq] - S.acc[i]) * inv2
+                    dadq[i, jq] = (dadq[i, jq] - acc[i]) * inv2
     return ok
 
 
@@ -300,17 +323,22 @@ def _predict(P, S, arm, wk):
     n = S.u_prev.shape[0]
     m = 3 * n
     h = P.h[0]
-    if not _model_jacobian(P, S, arm, wk, S.u_prev):
+    full = S.jac_count[0] == 0
+    S.jac_count[0] += 1
+    if S.jac_count[0] >= P.jac_every[0]:
+        S.jac_count[0] = 0
+    if not _model_jacobian(P, S, arm, wk, S.u_prev, full):
         return False
     x = S.x
     Pm = S.P
     T = S.T
     A = S.dadq
     B = S.dadqd
+    a0 = S.a0
     # mean
     for i in range(n):
         x[i] += h * x[n + i]
-        x[n + i] += h * S.a0[i]
+        x[n + i] += h * a0[i]
     # T = F P
     for c in range(m):
         for i in range(n):
@@ -329,12 +357,13 @@ def _predict(P, S, arm, wk):
                 s += A[i, j] * T[r, j] + B[i, j] * T[r, n + j]
             Pm[r, n + i] = T[r, n + i] + h * s
             Pm[r, 2 * n + i] = T[r, 2 * n + i]
+    qdiag = P.qdiag
     for r in range(m):
         for c in range(r + 1, m):
             v = 0.5 * (Pm[r, c] + Pm[c, r])
             Pm[r, c] = v
             Pm[c, r] = v
-        Pm[r, r] += P.qdiag[r]
+        Pm[r, r] += qdiag[r]
     return True
 
 
@@ -348,27 +377,33 @@ def _update(P, S, y):
     T = S.T
     K = S.K
     W = S.W
+    Sm = S.S
+    LS = S.LS
+    rhs = S.rhs
+    tmp = S.tmp
+    innov = S.innov
+    R = P.r
     f0 = 2 * n
     # S = H P H^T + R
     for i in range(n):
         for j in range(n):
-            S.S[i, j] = Pm[i, j] + Pm[i, f0 + j] + Pm[f0 + i, j] + Pm[f0 + i, f0 + j]
-        S.S[i, i] += P.r[i]
-    if not _chol(S.S, S.LS):
+            Sm[i, j] = Pm[i, j] + Pm[i, f0 + j] + Pm[f0 + i, j] + Pm[f0 + i, f0 + j]
+        Sm[i, i] += R[i]
+    if not _chol(Sm, LS):
         return False
     # K = P H^T S^-1, row by row (S symmetric)
     for r in range(m):
         for j in range(n):
-            S.rhs[j] = Pm[r, j] + Pm[r, f0 + j]
-        _chol_solve(S.LS, S.rhs, S.tmp)
+            rhs[j] = Pm[r, j] + Pm[r, f0 + j]
+        _chol_solve(LS, rhs, tmp)
         for j in range(n):
-            K[r, j] = S.tmp[j]
+            K[r, j] = tmp[j]
     for i in range(n):
-        S.innov[i] = y[i] - x[i] - x[f0 + i]
+        innov[i] = y[i] - x[i] - x[f0 + i]
     for r in range(m):
         s = 0.0
         for i in range(n):
-            s += K[r, i] * S.innov[i]
+            s += K[r, i] * innov[i]
         x[r] += s
     # T = (I - K H) P
     for r in range(m):
@@ -386,14 +421,14 @@ def _update(P, S, y):
         for c in range(r, m):
             s = T[r, c]
             for i in range(n):
-                s += K[c, i] * (P.r[i] * K[r, i] - W[r, i])
+                s += K[c, i] * (R[i] * K[r, i] - W[r, i])
             Pm[r, c] = s
     # symmetrise: T - W K^T is symmetric in exact arithmetic; average both halves
     for r in range(m):
         for c in range(r + 1, m):
             s2 = T[c, r]
             for i in range(n):
-                s2 += K[r, i] * (P.r[i] * K[c, i] - W[c, i])
+                s2 += K[r, i] * (R[i] * K[c, i] - W[c, i])
             v = 0.5 * (Pm[r, c] + s2)
             Pm[r, c] = v
             Pm[c, r] = v

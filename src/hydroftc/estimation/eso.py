@@ -45,9 +45,9 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
-from scipy.linalg import expm
 
 from .._jit import jit
+from .._validate import positive_gains, zoh
 
 __all__ = [
     "EsoGains",
@@ -60,17 +60,6 @@ __all__ = [
 ]
 
 MODEL_STATES = {"true": 0, "measured": 1, "estimated": 2}
-
-
-def _positive(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim == 0:
-        arr = np.full(shape, float(arr))
-    if arr.shape != shape:
-        raise ValueError(f"{name}: expected shape {shape}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-        raise ValueError(f"{name}: gains must be positive and finite, got {arr.tolist()}")
-    return arr
 
 
 @dataclass(frozen=True)
@@ -87,12 +76,12 @@ class EsoGains:
 
     def __post_init__(self):
         n = self.n
-        object.__setattr__(self, "sigma1", float(_positive("sigma1", self.sigma1, ())))
+        object.__setattr__(self, "sigma1", float(positive_gains("sigma1", self.sigma1, ())))
         for name in ("alpha1", "alpha2", "eta_f1"):
-            object.__setattr__(self, name, _positive(name, getattr(self, name), (n,)))
-        object.__setattr__(self, "eta_f2", _positive("eta_f2", self.eta_f2, (3,)))
+            object.__setattr__(self, name, positive_gains(name, getattr(self, name), (n,)))
+        object.__setattr__(self, "eta_f2", positive_gains("eta_f2", self.eta_f2, (3,)))
         if self.eta_f3 is not None:
-            object.__setattr__(self, "eta_f3", _positive("eta_f3", self.eta_f3, (3,)))
+            object.__setattr__(self, "eta_f3", positive_gains("eta_f3", self.eta_f3, (3,)))
 
     def as_mapping(self, leak: LeakageGains | None = None) -> dict:
         d = {"sigma1": self.sigma1, "alpha1": self.alpha1, "alpha2": self.alpha2,
@@ -109,8 +98,8 @@ class LeakageGains:
     sigma2: float = 0.01
 
     def __post_init__(self):
-        object.__setattr__(self, "alpha3", _positive("alpha3", self.alpha3, (self.n,)))
-        object.__setattr__(self, "sigma2", float(_positive("sigma2", self.sigma2, ())))
+        object.__setattr__(self, "alpha3", positive_gains("alpha3", self.alpha3, (self.n,)))
+        object.__setattr__(self, "sigma2", float(positive_gains("sigma2", self.sigma2, ())))
 
 
 class EsoDiscrete(NamedTuple):
@@ -124,15 +113,6 @@ class EsoDiscrete(NamedTuple):
     Phi_l: np.ndarray  # (n, 2, 2) leakage ESO
     Gam_l: np.ndarray  # (n, 2, 2) inputs [x3, f + g u]
     h: float
-
-
-def _zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-    m, k = B.shape
-    aug = np.zeros((m + k, m + k))
-    aug[:m, :m] = A * h
-    aug[:m, m:] = B * h
-    E = expm(aug)
-    return E[:m, :m], E[:m, m:]
 
 
 def encoder_part_matrices(g: EsoGains, j: int) -> tuple[np.ndarray, np.ndarray]:
@@ -156,11 +136,11 @@ def discretise_eso(g: EsoGains, lg: LeakageGains, h: float) -> EsoDiscrete:
     Gam_l = np.zeros((n, 2, 2))
     for j in range(n):
         A, B = encoder_part_matrices(g, j)
-        Phi[j], Gam[j] = _zoh(A, B, h)
+        Phi[j], Gam[j] = zoh(A, B, h)
         w = lg.alpha3[j] / lg.sigma2
         Al = np.array([[-2 * w, -1.0], [w**2, 0.0]])
         Bl = np.array([[2 * w, 1.0], [-(w**2), 0.0]])
-        Phi_l[j], Gam_l[j] = _zoh(Al, Bl, h)
+        Phi_l[j], Gam_l[j] = zoh(Al, Bl, h)
     kf3 = np.zeros(3) if g.eta_f3 is None else g.eta_f3 / g.sigma1**3
     return EsoDiscrete(Phi, Gam, g.eta_f1 / g.sigma1, g.eta_f2 / g.sigma1**3, kf3, Phi_l,
                        Gam_l, float(h))

@@ -120,6 +120,22 @@ def _put(out, row, off, idx, vec, m):
 
 
 @jit
+def _plant_outputs(inp, pw, x, n):
+    """End-effector position X, velocity V and contact force F of the plant state x."""
+    for j in range(n):
+        pw.q[j] = x[j]
+    nb_kinematics(inp.arm, pw.q, pw.arm)
+    nb_fk(inp.arm, pw.arm, pw.X)
+    nb_jacobian(inp.arm, pw.arm, pw.J)
+    for r in range(3):
+        v = 0.0
+        for j in range(n):
+            v += pw.J[r, j] * x[n + j]
+        pw.V[r] = v
+    nb_contact_force(inp.env, pw.X, pw.V, pw.F)
+
+
+@jit
 def _model_acceleration(inp, buf, q, qd, x3m, fm, out):
     """Nominal-model acceleration ``M^-1 (tau - C qd - G - D qd + J^T (F_m - xf2_hat))``."""
     n = q.shape[0]
@@ -218,15 +234,7 @@ def run_kernel(inp, buf, step0, step1, row0):
         t = step * dt
         if step % ctrl_every == 0:
             # ---- plant outputs at the current state ---------------------------------
-            nb_kinematics(inp.arm, x[0:n], pw.arm)
-            nb_fk(inp.arm, pw.arm, pw.X)
-            nb_jacobian(inp.arm, pw.arm, pw.J)
-            for r in range(3):
-                v = 0.0
-                for j in range(n):
-                    v += pw.J[r, j] * x[n + j]
-                pw.V[r] = v
-            nb_contact_force(inp.env, pw.X, pw.V, pw.F)
+            _plant_outputs(inp, pw, x, n)
             in_contact = pw.F[0] != 0.0 or pw.F[1] != 0.0 or pw.F[2] != 0.0
             # ---- references --------------------------------------------------------
             fd_on = False
@@ -392,15 +400,7 @@ def run_kernel(inp, buf, step0, step1, row0):
         # ---- save (state at t, controller signals of the last control step) -----------
         if step % save_every == 0 and row < buf.out.shape[0]:
             out = buf.out
-            nb_kinematics(inp.arm, x[0:n], pw.arm)
-            nb_fk(inp.arm, pw.arm, pw.X)
-            nb_jacobian(inp.arm, pw.arm, pw.J)
-            for r in range(3):
-                v = 0.0
-                for j in range(n):
-                    v += pw.J[r, j] * x[n + j]
-                pw.V[r] = v
-            nb_contact_force(inp.env, pw.X, pw.V, pw.F)
+            _plant_outputs(inp, pw, x, n)
             for j in range(n):
                 b = off
                 out[row, b[S.S_Q] + j] = x[j]
