@@ -40,12 +40,12 @@ def generic(n: int, steps: int = 200_000) -> float:
                             inertia=[np.eye(3) * 1e-3] + [rod] * n).lock({0: 0.0})
     acts = tuple(library.paper_rotary(1.2e-4) for _ in range(n))
     model = library.RobotModel(f"generic-{n}", arm, acts, tuple(f"j{i}" for i in range(n)))
+    from hydroftc.scenario import JointTrajectory
+
+    sc = load_scenario("case1")
     orig = library._MODELS.copy()
     library._MODELS["paper-3dof"] = lambda **kw: model  # same scenario machinery, n joints
     try:
-        from hydroftc.scenario import JointTrajectory
-
-        sc = load_scenario("case1")
         joints = [JointTrajectory(kind="sinusoid", offset_deg=45.0 if i == 0 else 10.0,
                                   amplitude_deg=10.0, frequency_hz=0.2) for i in range(n)]
         sc = sc.model_copy(update={"faults": [], "trajectory": sc.trajectory.model_copy(

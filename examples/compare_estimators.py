@@ -22,6 +22,7 @@ ESTIMATORS = {
     "paper ESO, estimated state": {"estimator": "paper_eso", "feedback": "estimated",
                                    "model_state": "estimated"},
     "jump-hold (ours)": {"estimator": "jump_hold", "feedback": "estimated"},
+    "gravity EKF (ours)": {"estimator": "gravity_ekf", "feedback": "estimated"},
 }
 
 

@@ -7,11 +7,13 @@ TRUE state, so the fault does not disturb the plant and only the estimator sees 
 Measured (encoder noise 1e-4 rad, default `EkfGains`, this file's seeds):
 
 * pendulum at q0 = 0.6 rad, 0.1 rad step at t = 1 s: |f_hat - f| < 1 % of the step for
-  good after t = 3.1 s (2.1 s after the onset); at q0 = 0 (dG/dq = 0) the error is still
-  ~30 % of the step at t = 5 s (about 300x the q0 = 0.6 error).
-* paper 2-DOF arm, 10 deg on joint 1 at t = 1 s: within 0.5 deg on both joints for good
-  after t = 2.4 s; with the plant's masses +10 % the bias is 5 to 8 deg (the known
-  failure mode: the nominal gravity is referenced, not the true one).
+  good after t = 3.09 s (2.09 s after the onset), 8e-5 rad mean error at 4.5..5 s; at
+  q0 = 0 (dG/dq = 0) the error is still 0.049 rad (half the step) at 4.5..5 s, ~600x.
+* paper 2-DOF arm, 10 deg on joint 1 at t = 1 s, sinusoid +-10 deg around (45, 45) deg:
+  within 0.5 deg on both joints for good after t = 2.42 s (1.4 s after the onset), 0.014
+  deg at 6 s; with the plant's masses +10 % the mean bias over 4..6 s is 7.3 and 6.6 deg
+  (static prediction ``(dG/dq)^-1 0.1 G`` at the centre pose: 5.7 deg per joint), the known
+  failure mode: the nominal gravity is the reference, not the true one.
 """
 
 import numpy as np
@@ -118,7 +120,7 @@ def test_pendulum_fault_converges_where_gravity_makes_it_observable(pend_06):
     t_conv = settle_time(err, 0.01 * PEND_FAULT)
     print(f"\npendulum q0 = 0.6: within 1 % of the step after t = {t_conv:.3f} s "
           f"({t_conv - 1.0:.3f} s after the onset)")
-    assert t_conv < 4.0  # measured 3.1 s: 2.1 s after the onset
+    assert t_conv < 4.0  # measured 3.09 s: 2.09 s after the onset
     assert abs(err[-1, 0]) < 1e-3
     # before the onset the estimate stays at zero
     assert np.max(np.abs(err[int(0.5 / H):int(1.0 / H)])) < 1e-3
@@ -135,7 +137,7 @@ def test_pendulum_degrades_where_observability_is_lost(pend_06):
     print(f"\nfault error at t = 4.5..5 s: q0 = 0: {e0:.2e} rad, q0 = 0.6: {e6:.2e} rad "
           f"(ratio {e0 / e6:.0f})")
     assert e0 > 5.0 * e6
-    assert e0 > 0.1 * PEND_FAULT  # measured ~0.03 rad: not converged
+    assert e0 > 0.1 * PEND_FAULT  # measured 0.049 rad: not converged
     # the filter knows: its fault standard deviation is larger where it cannot see f
     assert out0["fault_std"][-1, 0] > out6["fault_std"][-1, 0]
     assert_spd(out0["P"])
@@ -192,7 +194,7 @@ def test_paper_arm_fault_estimate(paper_runs):
     t_conv = settle_time(err_deg, 0.5)
     print(f"\npaper 2-DOF: within 0.5 deg after t = {t_conv:.3f} s; final error "
           f"{err_deg[-1].round(4).tolist()} deg")
-    assert t_conv < 3.5  # measured 2.4 s (1.4 s after the onset)
+    assert t_conv < 3.5  # measured 2.42 s (1.42 s after the onset)
     assert np.max(np.abs(err_deg[int(3.5 / H):])) < 0.5
     assert_spd(out["P"])
 
@@ -204,7 +206,7 @@ def test_paper_arm_mass_mismatch_biases_the_estimate(paper_runs):
     bias_deg = np.rad2deg(np.mean(np.abs(out["fault"][tail] - f[tail]), axis=0))
     print(f"\npaper 2-DOF, masses +10 %: mean |f_hat - f| over 4..6 s = "
           f"{bias_deg.round(2).tolist()} deg")
-    assert bias_deg[0] > 0.5  # measured ~6 deg
+    assert bias_deg[0] > 0.5  # measured 7.3 and 6.6 deg
     assert bias_deg[1] > 0.5
     assert_spd(out["P"])
 

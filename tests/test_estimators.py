@@ -55,3 +55,33 @@ def test_mass_mismatch_tracking_after_onset(scale):
     m = compute_metrics(ds)["variants"]["ftc_best"]
     assert json.loads(ds.attrs["status"])["ftc_best"]["status"] == "ok"
     assert m["joint_rmse_after_own_fault_deg"][0] < 1.5, m
+
+
+def test_weak_observability_pose_warned_and_worse_in_simulation():
+    """Near a pose where M^-1 dG/dq is singular (link 2 horizontal), the analysis reports
+    weak observability, and the gravity-referenced EKF's fault estimate is worse there
+    than at the case-1 pose in simulation (same fault, same horizon)."""
+    from hydroftc.analysis import analyze
+    from hydroftc.cli import analysis_inputs
+
+    base = load_scenario("case1").replace(
+        variants={"ekf": {"estimator": "gravity_ekf", "feedback": "estimated"}},
+        faults=[{"sensor": "encoder", "channel": 0, "kind": "step", "onset_s": 1.0,
+                 "magnitude": 10.0}])
+    poses = {"case-1 pose": (45.0, 5.0), "weak pose": (0.0, 2.0)}
+    err, sigma, weak = {}, {}, {}
+    for name, (offset, amp) in poses.items():
+        sc = base.replace(**{"trajectory.joint.0.offset_deg": offset,
+                             "trajectory.joint.0.amplitude_deg": amp,
+                             "trajectory.joint.1.amplitude_deg": 5.0})
+        arm, _, gains, kw = analysis_inputs(sc)
+        rep = analyze(arm, np.deg2rad([[offset, 45.0]]), gains, **kw)
+        sigma[name] = rep["observability"]["free"]["min_singular_value"]
+        weak[name] = rep["observability"]["free"]["weak"]
+        ds = simulate(sc, t_end=4.0).sel(variant="ekf", joint="joint2")
+        w = ds.time >= 2.0
+        err[name] = float(np.sqrt(((ds.fault_encoder_est - ds.fault_encoder).where(w) ** 2)
+                                  .mean()))
+    assert weak["weak pose"] and not weak["case-1 pose"], weak
+    assert sigma["weak pose"] < 0.1 * sigma["case-1 pose"], sigma
+    assert err["weak pose"] > 3 * err["case-1 pose"], err

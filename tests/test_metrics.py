@@ -367,7 +367,7 @@ def test_top_level_contract_and_table():
     assert len(lines) == 1 + 2 + 3  # title, header, rule, one row per variant
     for v in ("no_ftc", "ftc_paper", "ftc_best"):
         assert any(line.startswith(v) for line in lines)
-    assert "0.000 / 0.000" in table and "2.50" in table
+    assert "0 / 0" in table and "2.50" in table
 
 
 # ---------------------------------------------------------------------------------- plots

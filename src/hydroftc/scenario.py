@@ -176,6 +176,15 @@ class JumpHold(_Model):
     force_threshold_N: Pos = 1.0
 
 
+class Ekf(_Model):
+    """The project's gravity-referenced EKF (estimation/ekf.py)."""
+
+    sigma_a: Pos = 0.5  # rad/s^2/sqrt(Hz), model (acceleration) uncertainty
+    sigma_f: Pos = 0.1  # rad/sqrt(s), fault random walk
+    jacobian_every: Annotated[int, Field(ge=1)] = 10
+    fault_prior_deg: Pos = 20.0
+
+
 class Controller(_Model):
     lam: Pos = Field(1000.0, alias="lambda")
     k1: Pos = 120.0
@@ -200,7 +209,7 @@ class Impedance(_Model):
 
 class Variant(_Model):
     label: str = ""
-    estimator: Literal["paper_eso", "jump_hold"] = "paper_eso"
+    estimator: Literal["paper_eso", "jump_hold", "gravity_ekf"] = "paper_eso"
     feedback: Literal["measured", "estimated"] = "measured"
     model_state: Literal["true", "measured", "estimated"] | None = None
 
@@ -217,6 +226,7 @@ class Scenario(_Model):
     noise: Noise = Noise()
     observer: Observer = Observer()
     jump_hold: JumpHold = JumpHold()
+    ekf: Ekf = Ekf()
     controller: Controller = Controller()
     impedance: Impedance = Impedance()
     variants: dict[str, Variant] = {"no_ftc": Variant()}

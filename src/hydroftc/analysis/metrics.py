@@ -342,7 +342,7 @@ def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
     }
 
 
-def _fmt(x: float | None, spec: str = ".3f") -> str:
+def _fmt(x: float | None, spec: str = ".3g") -> str:
     return "-" if x is None else format(x, spec)
 
 

@@ -53,14 +53,26 @@ Where it fails.
   nominal gravity matches the torque, so a relative mass error ``s - 1`` shifts the estimate
   by roughly ``(dG/dq)^-1 dG`` with ``dG = (s - 1) G``. For a 1-DOF pendulum
   ``G = m g l cos q`` that is ``(s - 1) cot q`` rad: 8 deg at q = 0.6 rad for +10 % mass.
-  tests/test_ekf.py measures the bias on the paper's arm.
+  On the paper's arm (tests/test_ekf.py, sinusoid around (45, 45) deg, masses +10 %) the
+  bias is 7.3 and 6.6 deg; the static prediction at the centre pose is 5.7 deg per joint.
 * Weak or lost observability where ``M^-1 dG/dq`` is (near) singular, e.g. a link whose
   COM is horizontal (``G = m g l cos q`` at q = 0: ``dG/dq = 0``), or a gravity-free plane;
   the fault estimate then converges slowly or not at all, and ``P_ff`` stays large (read
   ``state.P`` as a confidence measure).
 * A fault step is first attributed to a joint jump; it moves into f_hat at the rate the
-  model lets the filter see the inconsistency, which is bounded by sigma_f (larger:
-  faster, noisier).
+  model lets the filter see the inconsistency, set by the ratio sigma_f / sigma_a (larger:
+  faster, noisier). Defaults (0.1, 0.5): a 0.1 rad step on a pendulum at 0.6 rad is within
+  1 % after 2.1 s, a 10 deg step on the paper's arm within 0.5 deg after 1.4 s.
+* ``P`` is conservative when the model is exact: sigma_a sizes it for model error, so
+  ``sqrt(P_ff)`` (~0.08 rad on that pendulum) is far above the actual error (1e-4 rad).
+
+Cost. Per prediction, 2n + 1 evaluations of kinematics, mass matrix and Cholesky factor
+and 4n + 1 of the bias (the qd perturbations reuse the nominal factor), plus O(n^3) on the
+3n x 3n covariance: about 5 us per step for n = 2 and 30 us for n = 7. ``jacobian_every``
+(`EkfGains`) refreshes ``da/dq``, ``da/dqd`` only every k steps (the mean still uses the
+exact ``a`` each step): at h = 1e-5 s, k = 10 halves the cost (2.5 us for n = 2, 14 us
+for n = 7) with no visible change of the estimate (the Jacobian moves with the arm, on a
+scale of 10-100 ms).
 """
 
 from __future__ import annotations
@@ -142,10 +154,12 @@ def make_ekf(gains: EkfGains, sigma_enc: float, h: float, n: int, arm_data):
 
     sigma_enc: encoder noise standard deviation per sample (rad, >= 0); arm_data: the
     NOMINAL `ArmData` (its damping enters the model). Call `reset` before the first step.
-    R is a per-sample variance: at a smaller h the same sigma_enc means less noise per
-    second of data, so the filter converges faster; to keep the h = 1e-3 s behaviour at
-    h = 1e-5 s pass ``sigma_enc * sqrt(1e-3 / h)`` (only if the noise is not white per
-    sample, e.g. quantisation).
+    Q is a density times h, so the same gains serve any h (measured on a pendulum, 0.1 rad
+    step: within 1 % after 2.09 s at h = 1e-3 s, 2.22 s at h = 1e-5 s). R is a per-sample
+    variance: at a smaller h the same sigma_enc means more independent samples per second,
+    so the estimate gets less noisy (0.05 deg encoder noise: 8e-4 rad RMS fault error at
+    1e-3 s, 3.7e-4 rad at 1e-5 s). If the noise is not white per sample (quantisation,
+    filtered encoders), pass a larger sigma_enc, up to ``sigma_enc * sqrt(1e-3 / h)``.
     """
     if not isinstance(gains, EkfGains):
         raise TypeError("gains: expected EkfGains")

@@ -22,6 +22,7 @@ from ..control.ik import nb_ik_step
 from ..control.impedance import nb_impedance_step
 from ..control.trajectories import nb_eval
 from ..estimation.detector import nb_detector_step, nb_jump_hold_step
+from ..estimation.ekf import nb_ekf_step
 from ..estimation.eso import nb_eso_step, nb_leakage_step
 from ..estimation.levant import nb_levant_step
 from ..faults import nb_fault_values
@@ -61,6 +62,9 @@ MODE_TASK = 1
 R_DT, R_IK_MU, R_IK_TOL, R_DELTA, R_GAMMA_DELTA, R_X3D_TAU, R_LEVANT_L, R_NOISE_ENC, \
     R_NOISE_FORCE, R_NOISE_P = range(10)
 N_SETTINGS = 10
+# estimators
+EST_PAPER, EST_JUMP_HOLD, EST_EKF = range(3)
+ESTIMATORS = {"paper_eso": EST_PAPER, "jump_hold": EST_JUMP_HOLD, "gravity_ekf": EST_EKF}
 # status codes
 ST_OK, ST_NONFINITE, ST_BOUNDS, ST_IK, ST_MASS = range(5)
 
@@ -80,6 +84,7 @@ class KernelInput(NamedTuple):
     imp: np.ndarray  # (5, 3) impedance gains
     levant_lambdas: np.ndarray
     det: tuple  # DetectorParams
+    ekf: tuple  # EkfParams
     config: np.ndarray  # int64 (N_CONFIG,)
     settings: np.ndarray  # float64 (N_SETTINGS,)
     sig_off: np.ndarray  # int64 signal offsets
@@ -97,6 +102,8 @@ class KernelBuffers(NamedTuple):
     lev: np.ndarray  # (n, order+1) Levant states
     imp_st: np.ndarray  # (9,) impedance filter
     det_st: tuple  # DetectorState
+    ekf_st: tuple  # EkfState (reset by the runner)
+    wk_ekf: tuple  # ArmWork for the EKF
     fault_state: np.ndarray  # (n_faults,)
     M: np.ndarray  # (n, n)
     C: np.ndarray
@@ -104,7 +111,7 @@ class KernelBuffers(NamedTuple):
     J: np.ndarray  # (3, n)
     A: np.ndarray  # (n, n)
     vn: np.ndarray  # (14, n) scratch vectors
-    ve: np.ndarray  # (5, n) selected estimates and x3d
+    ve: np.ndarray  # (6, n) selected estimates, x3d, J^T F_c
     v3: np.ndarray  # (12, 3) scratch 3-vectors
     ctrl: np.ndarray  # (6, n) controller memory: x3d_prev, x3d_dot_f, delta_hat, q_ref...
     out: np.ndarray  # (n_save, width)
@@ -205,6 +212,8 @@ def run_kernel(inp, buf, step0, step1, row0):
     f1 = buf.vn[10]
     x3m = buf.vn[11]
     fgu = buf.vn[12]  # f + g u of each joint for the leakage ESO
+    tau_meas = buf.vn[13]  # joint torque from the pressure sensors (EKF input)
+    tau_ext = buf.ve[5]  # J^T F_c (EKF input)
     fm = buf.v3[0]
     f2 = buf.v3[1]  # true force-sensor fault
     F_c = buf.v3[8]  # force fed to the controller
@@ -298,12 +307,17 @@ def run_kernel(inp, buf, step0, step1, row0):
                 buf.status[1] = step
                 buf.t_fail[0] = t
                 break
-            ours = cfg[C_ESTIMATOR] == 1
-            # model force K_e pen(fk(q_hat)) n at the estimated end-effector position
-            if ours:
-                _model_force(inp, buf, buf.det_st.zj[:, 0], fmodel)
-            else:
-                _model_force(inp, buf, buf.z[:, 0], fmodel)
+            ours = cfg[C_ESTIMATOR] == EST_JUMP_HOLD
+            ekf = cfg[C_ESTIMATOR] == EST_EKF
+            # model force K_e pen(fk(q_hat)) n at the selected estimator's angle estimate
+            for j in range(n):
+                if ours:
+                    q_e[j] = buf.det_st.zj[j, 0]
+                elif ekf:
+                    q_e[j] = buf.ekf_st.x[j]
+                else:
+                    q_e[j] = buf.z[j, 0]
+            _model_force(inp, buf, q_e, fmodel)
             nb_eso_step(inp.eso, buf.z, buf.zf2, y, acc, fm, fmodel)
             # ---- the project's jump-hold observer (estimation/detector.py) ---------
             if ours:
@@ -316,9 +330,33 @@ def run_kernel(inp, buf, step0, step1, row0):
                     buf.t_fail[0] = t
                     break
                 nb_jump_hold_step(inp.det, buf.det_st, y, acc)
+            # ---- the project's gravity-referenced EKF (estimation/ekf.py) ----------
+            if ekf:
+                for j in range(n):
+                    q_c[j] = buf.ekf_st.x[j]
+                nb_kinematics(inp.arm_m, q_c, buf.wk_m)
+                nb_jacobian(inp.arm_m, buf.wk_m, buf.J)
+                for j in range(n):
+                    _, dxdq = nb_geometry(inp.hyd_m, j, q_c[j])
+                    tau_meas[j] = dxdq * x3m[j]
+                    v = 0.0
+                    for k in range(3):
+                        v += buf.J[k, j] * (fm[k] - buf.zf2[k])
+                    tau_ext[j] = v
+                if not nb_ekf_step(inp.ekf, buf.ekf_st, inp.arm_m, buf.wk_ekf, y, tau_meas,
+                                   tau_ext):
+                    buf.status[0] = ST_MASS
+                    buf.status[1] = step
+                    buf.t_fail[0] = t
+                    break
             # selected estimates: q_est, qd_est, fault_est, y_hat
             for j in range(n):
-                if ours:
+                if ekf:
+                    q_e[j] = buf.ekf_st.x[j]
+                    qd_e[j] = buf.ekf_st.x[n + j]
+                    f1_e[j] = buf.ekf_st.x[2 * n + j]
+                    y_e[j] = q_e[j] + f1_e[j]
+                elif ours:
                     q_e[j] = buf.det_st.zj[j, 0]
                     qd_e[j] = buf.det_st.zj[j, 1]
                     f1_e[j] = buf.det_st.fhat[j]

@@ -29,6 +29,7 @@ from ..control.trajectories import (
     stack_channels,
 )
 from ..estimation.detector import JumpHoldGains, make_detector
+from ..estimation.ekf import EkfGains, make_ekf, reset
 from ..estimation.eso import MODEL_STATES, EsoGains, LeakageGains, discretise_eso
 from ..estimation.levant import levant_gains
 from ..faults import fault_row
@@ -150,6 +151,8 @@ class SimulationSetup:
     x0: np.ndarray
     inputs: dict  # variant name -> KernelInput
     width: int
+    ekf_gains: EkfGains
+    qd_ref0: np.ndarray  # reference velocity at t = 0 (observers start there)
 
 
 def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = None,
@@ -191,11 +194,16 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
                       jh.force_threshold_N), np.deg2rad(sc.noise.encoder_deg), h, n)
     wall = _wall(sc).array()
     off, width = S.offsets(n)
+    ek = sc.ekf
+    ekf_gains = EkfGains(sigma_a=ek.sigma_a, sigma_f=ek.sigma_f,
+                         jacobian_every=ek.jacobian_every)
+    ekf_params, _ = make_ekf(ekf_gains, np.deg2rad(sc.noise.encoder_deg), h, n,
+                             model.arm.data)
     inputs = {}
     names = [variant] if variant is not None else list(sc.variants)
     for name in names:
         v = sc.variants[name]
-        est = 1 if v.estimator == "jump_hold" else 0
+        est = K.ESTIMATORS[v.estimator]
         fbk = 1 if v.feedback == "estimated" else 0
         cfg = np.zeros(K.N_CONFIG, dtype=np.int64)
         cfg[K.C_STEPS] = n_steps
@@ -223,23 +231,30 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
             plant.arm.data, actuator_table(list(plant.actuators)), wall,
             model.arm.data, actuator_table(list(model.actuators)), wall.copy(),
             traj, counts, _fault_table(sc), eso_d, fb.array(), imp,
-            levant_gains(ob.levant_order), det_params, cfg, st, off)
+            levant_gains(ob.levant_order), det_params, ekf_params, cfg, st, off)
     n_save = n_steps // t.save_every + 1
-    return SimulationSetup(sc, plant, model, n_steps, n_save, x0, inputs, width)
+    qd_ref0 = x0[n:2 * n].copy()
+    return SimulationSetup(sc, plant, model, n_steps, n_save, x0, inputs, width, ekf_gains,
+                           qd_ref0)
 
 
 def _buffers(setup: SimulationSetup, inp) -> K.KernelBuffers:
     n = setup.model.arm.n
     N = setup.model.arm.n_links
     _, det_state = make_detector(JumpHoldGains(), 0.0, 1e-3, n)
+    sc = setup.scenario
+    _, ekf_state = make_ekf(setup.ekf_gains, np.deg2rad(sc.noise.encoder_deg),
+                            sc.time.dt * sc.time.ctrl_every, n, setup.model.arm.data)
+    reset(ekf_state, setup.x0[:n], setup.qd_ref0, np.deg2rad(sc.ekf.fault_prior_deg) ** 2)
     order = inp.levant_lambdas.shape[0] - 1
     z = np.zeros
     return K.KernelBuffers(
         pw=make_plant_work(setup.plant.arm.data, n), wk_m=make_arm_work(N, n),
         wk_ik=make_arm_work(N, n), x=setup.x0.copy(), u=z(n), z=z((n, 3)), zf2=z(3),
         zl=z((n, 2)), lev=z((n, order + 1)), imp_st=z(9), det_st=det_state,
+        ekf_st=ekf_state, wk_ekf=make_arm_work(N, n),
         fault_state=z(inp.faults.shape[0]), M=z((n, n)), C=z((n, n)), L=z((n, n)),
-        J=z((3, n)), A=z((n, n)), vn=z((14, n)), ve=z((5, n)), v3=z((12, 3)),
+        J=z((3, n)), A=z((n, n)), vn=z((14, n)), ve=z((6, n)), v3=z((12, 3)),
         ctrl=z((6, n)), out=np.full((setup.n_save, setup.width), np.nan),
         status=np.zeros(3, dtype=np.int64), t_fail=z(1))
 
