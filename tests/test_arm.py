@@ -26,18 +26,17 @@ def _link_transform(a, alpha, d, off):
 
 def pinocchio_model(arm: SerialArm):
     """Independent pinocchio model of the same DH chain."""
-    D = arm.data
     model = pin.Model()
-    model.gravity.linear = D.gravity
+    model.gravity.linear = arm.gravity
     parent = 0
     prev = pin.SE3.Identity()
     for i in range(arm.n_links):
         jid = model.addJoint(parent, pin.JointModelRZ(), prev, f"j{i}")
-        R, p = _link_transform(*D.dh[i])
+        R, p = _link_transform(*arm.dh[i])
         T = pin.SE3(R, p)
-        com_j = R @ D.com[i] + p
-        I_j = R @ D.inertia[i] @ R.T
-        model.appendBodyToJoint(jid, pin.Inertia(D.mass[i], com_j, I_j), pin.SE3.Identity())
+        com_j = R @ arm.com[i] + p
+        I_j = R @ arm.inertia[i] @ R.T
+        model.appendBodyToJoint(jid, pin.Inertia(arm.mass[i], com_j, I_j), pin.SE3.Identity())
         parent = jid
         prev = T
     model.addFrame(pin.Frame("ee", parent, 0, prev, pin.FrameType.OP_FRAME))

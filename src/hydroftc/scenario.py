@@ -333,8 +333,8 @@ def check(sc: Scenario) -> None:
             nrm = np.asarray(sc.environment.normal) / np.linalg.norm(sc.environment.normal)
             pen = sc.environment.offset_m - X @ nrm
             X = X + np.maximum(pen, 0.0)[:, None] * nrm[None, :]
-        base = model.arm.data.base_p
-        reach = float(np.sum(np.abs(model.arm.data.dh[:, 0])) + np.sum(np.abs(model.arm.data.dh[:, 2])))
+        base = model.arm.base_position
+        reach = float(np.sum(np.abs(model.arm.dh[:, 0])) + np.sum(np.abs(model.arm.dh[:, 2])))
         dist = np.linalg.norm(X - base, axis=1)
         if np.max(dist) >= 0.98 * reach:
             k = int(np.argmax(dist))

@@ -83,7 +83,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import jit, jit_inline
-from ..model.arm import nb_bias, nb_kinematics, nb_mass_matrix
+from ..model.arm import joint_damping, nb_bias, nb_kinematics, nb_mass_matrix
 
 __all__ = ["EkfGains", "EkfParams", "EkfState", "make_ekf", "nb_ekf_step", "reset",
            "run_offline"]
@@ -171,10 +171,7 @@ def make_ekf(gains: EkfGains, sigma_enc: float, h: float, n: int, arm_data):
     n_active = int(np.sum(np.asarray(arm_data.active) >= 0))
     if n < 1 or n != n_active:
         raise ValueError(f"n: {n} does not match the arm's {n_active} active joints")
-    damp = np.zeros(n)
-    for i, k in enumerate(arm_data.active):
-        if k >= 0:
-            damp[k] = arm_data.damping[i]
+    damp = joint_damping(arm_data)
     qdiag = np.concatenate([np.full(n, gains.sigma_q**2), np.full(n, gains.sigma_a**2),
                             np.full(n, gains.sigma_f**2)]) * h
     params = EkfParams(h=np.array([float(h)]), qdiag=qdiag,

@@ -37,59 +37,65 @@ from .._jit import jit, jit_inline
 __all__ = ["ArmData", "ArmWork", "SerialArm", "make_arm_work"]
 
 
+# ---- flat layouts --------------------------------------------------------------------
+# Compiled code pays a reference-count pair for every array it takes out of a named tuple
+# (measured: ~1000 atomic operations per RK4 step with one array per quantity), so the arm's
+# parameters and work buffers are a few flat arrays with named columns.
+# ArmData.link columns, one row per link:
+L_A, L_ALPHA, L_D, L_OFF, L_CA, L_SA, L_MASS = range(7)
+L_COM = 7  # 3 columns: COM in link frame i, m
+L_INERTIA = 10  # 9 columns, row-major: inertia about the COM in link frame i, kg m^2
+L_QLOCK = 19  # angle of a locked joint, rad
+L_DAMP = 20  # viscous joint friction, N m s/rad
+L_WIDTH = 21
+# ArmWork.W columns, row i = frame i (0..N) or link i (0..N-1):
+W_R = 0  # 9: orientation of frame i, row-major
+W_O = 9  # 3: origin of frame i
+W_C = 12  # 3: COM of link i, base frame
+W_I = 15  # 9: inertia of link i about its COM, base frame
+W_W = 24  # 3: angular velocity of link i
+W_DW = 27  # 3: angular acceleration of link i
+W_A = 30  # 3: acceleration of origin i (RNEA)
+W_WIDTH = 33
+
+
 class ArmData(NamedTuple):
     """Flat, numba-friendly parameters of a serial chain (N links in all, n active joints).
 
-    dh: (N, 4) [a m, alpha rad, d m, theta_offset rad]; mass: (N,) kg; com: (N, 3) m in link
-    frame i; inertia: (N, 3, 3) kg m^2 about the COM in link frame i; gravity: (3,) m/s^2 base
-    frame; active: (N,) int64, index of the joint in q or -1 when locked; q_locked: (N,) rad,
-    angle of locked joints; damping: (N,) N m s/rad viscous joint friction (active joints).
+    link: (N, L_WIDTH) named columns ``L_*`` (DH a, alpha, d, theta offset in m and rad, cos
+    and sin of alpha, mass kg, COM m, inertia kg m^2, locked angle rad, damping N m s/rad);
+    active: (N,) int64, index of the joint in q or -1 when locked; base: (12,) base
+    orientation (row-major 3x3) and origin (leading locked links folded in); gravity: (3,)
+    m/s^2 in the base frame.
     """
 
-    dh: np.ndarray
-    mass: np.ndarray
-    com: np.ndarray
-    inertia: np.ndarray
-    gravity: np.ndarray
+    link: np.ndarray
     active: np.ndarray
-    q_locked: np.ndarray
-    damping: np.ndarray
-    base_R: np.ndarray  # (3, 3) base orientation (leading locked links folded in)
-    base_p: np.ndarray  # (3,) base origin
+    base: np.ndarray
+    gravity: np.ndarray
 
 
 class ArmWork(NamedTuple):
     """Caller-owned buffers for the kinematics and RNEA (no allocation per call)."""
 
-    R: np.ndarray  # (N+1, 3, 3) frame orientations, R[0] = I
-    o: np.ndarray  # (N+1, 3) frame origins
-    c: np.ndarray  # (N, 3) link COM positions, base frame
-    Iw: np.ndarray  # (N, 3, 3) link inertia about COM, base frame
-    w: np.ndarray  # (N, 3) angular velocities
-    dw: np.ndarray  # (N, 3) angular accelerations
-    a: np.ndarray  # (N+1, 3) origin accelerations
-    f: np.ndarray  # (N+1, 3) joint forces (backward pass)
-    m: np.ndarray  # (N+1, 3) joint moments about o[i-1]
+    W: np.ndarray  # (N+1, W_WIDTH) frames and link quantities, columns W_*
     tmp_n: np.ndarray  # (4, n) scratch vectors
     tmp_nn: np.ndarray  # (n, n) scratch matrix
 
 
 def make_arm_work(N: int, n: int) -> ArmWork:
-    return ArmWork(
-        R=np.zeros((N + 1, 3, 3)),
-        o=np.zeros((N + 1, 3)),
-        c=np.zeros((N, 3)),
-        Iw=np.zeros((N, 3, 3)),
-        w=np.zeros((N, 3)),
-        dw=np.zeros((N, 3)),
-        a=np.zeros((N + 1, 3)),
-        f=np.zeros((N + 1, 3)),
-        m=np.zeros((N + 1, 3)),
-        tmp_n=np.zeros((4, max(n, 1))),
-        tmp_nn=np.zeros((max(n, 1), max(n, 1))),
-    )
+    return ArmWork(W=np.zeros((N + 1, W_WIDTH)), tmp_n=np.zeros((4, max(n, 1))),
+                   tmp_nn=np.zeros((max(n, 1), max(n, 1))))
 
 
+def joint_damping(arm: ArmData) -> np.ndarray:
+    """Viscous friction of the active joints, in joint order (n,)."""
+    n = int(np.sum(arm.active >= 0))
+    out = np.zeros(n)
+    for i, k in enumerate(arm.active):
+        if k >= 0:
+            out[k] = arm.link[i, L_DAMP]
+    return out
 
 
 @jit
@@ -100,29 +106,22 @@ def _cross(a0, a1, a2, b0, b1, b2):
 @jit_inline
 def nb_kinematics(arm, q, wk):
     """Frame poses, COM positions and world inertias at joint angles ``q`` (n,)."""
-    dh = arm.dh
+    P = arm.link
     active = arm.active
-    q_locked = arm.q_locked
-    com = arm.com
-    inertia = arm.inertia
-    base_R = arm.base_R
-    base_p = arm.base_p
-    c_out = wk.c
-    Iw = wk.Iw
-    N = dh.shape[0]
-    R = wk.R
-    o = wk.o
+    base = arm.base
+    W = wk.W
+    N = P.shape[0]
+    for r in range(9):
+        W[0, W_R + r] = base[r]
     for r in range(3):
-        for s in range(3):
-            R[0, r, s] = base_R[r, s]
-        o[0, r] = base_p[r]
+        W[0, W_O + r] = base[9 + r]
     for i in range(N):
-        a = dh[i, 0]
-        ca = np.cos(dh[i, 1])
-        sa = np.sin(dh[i, 1])
-        d = dh[i, 2]
+        a = P[i, L_A]
+        ca = P[i, L_CA]
+        sa = P[i, L_SA]
+        d = P[i, L_D]
         k = active[i]
-        th = dh[i, 3] + (q[k] if k >= 0 else q_locked[i])
+        th = P[i, L_OFF] + (q[k] if k >= 0 else P[i, L_QLOCK])
         ct = np.cos(th)
         st = np.sin(th)
         # local transform A_i: rotation rows and translation
@@ -131,30 +130,28 @@ def nb_kinematics(arm, q, wk):
         l20, l21, l22 = 0.0, sa, ca
         px, py, pz = a * ct, a * st, d
         for r in range(3):
-            r0 = R[i, r, 0]
-            r1 = R[i, r, 1]
-            r2 = R[i, r, 2]
-            R[i + 1, r, 0] = r0 * l00 + r1 * l10 + r2 * l20
-            R[i + 1, r, 1] = r0 * l01 + r1 * l11 + r2 * l21
-            R[i + 1, r, 2] = r0 * l02 + r1 * l12 + r2 * l22
-            o[i + 1, r] = o[i, r] + r0 * px + r1 * py + r2 * pz
+            r0 = W[i, W_R + 3 * r]
+            r1 = W[i, W_R + 3 * r + 1]
+            r2 = W[i, W_R + 3 * r + 2]
+            W[i + 1, W_R + 3 * r] = r0 * l00 + r1 * l10 + r2 * l20
+            W[i + 1, W_R + 3 * r + 1] = r0 * l01 + r1 * l11 + r2 * l21
+            W[i + 1, W_R + 3 * r + 2] = r0 * l02 + r1 * l12 + r2 * l22
+            W[i + 1, W_O + r] = W[i, W_O + r] + r0 * px + r1 * py + r2 * pz
         # COM and inertia in the base frame
         for r in range(3):
-            c_out[i, r] = (
-                o[i + 1, r]
-                + R[i + 1, r, 0] * com[i, 0]
-                + R[i + 1, r, 1] * com[i, 1]
-                + R[i + 1, r, 2] * com[i, 2]
-            )
+            W[i, W_C + r] = (W[i + 1, W_O + r]
+                             + W[i + 1, W_R + 3 * r] * P[i, L_COM]
+                             + W[i + 1, W_R + 3 * r + 1] * P[i, L_COM + 1]
+                             + W[i + 1, W_R + 3 * r + 2] * P[i, L_COM + 2])
         for r in range(3):
-            for s in range(r, 3):
+            for c in range(r, 3):
                 acc = 0.0
                 for u in range(3):
-                    ru = R[i + 1, r, u]
+                    ru = W[i + 1, W_R + 3 * r + u]
                     for v in range(3):
-                        acc += ru * inertia[i, u, v] * R[i + 1, s, v]
-                Iw[i, r, s] = acc
-                Iw[i, s, r] = acc
+                        acc += ru * P[i, L_INERTIA + 3 * u + v] * W[i + 1, W_R + 3 * c + v]
+                W[i, W_I + 3 * r + c] = acc
+                W[i, W_I + 3 * c + r] = acc
 
 
 @jit_inline
@@ -163,29 +160,23 @@ def nb_rnea(arm, wk, qd, qdd, with_gravity, tau):
 
     Requires `nb_kinematics` at the same q. Writes `tau` (n,). Damping is not included.
     """
-    N = arm.dh.shape[0]
+    P = arm.link
     active = arm.active
-    mass = arm.mass
-    R = wk.R
-    o = wk.o
-    w = wk.w
-    dw = wk.dw
-    a = wk.a
-    cpos = wk.c
-    I = wk.Iw
+    W = wk.W
+    N = P.shape[0]
     gx = arm.gravity[0] if with_gravity else 0.0
     gy = arm.gravity[1] if with_gravity else 0.0
     gz = arm.gravity[2] if with_gravity else 0.0
     # base acceleration -g carries gravity through the chain
-    a[0, 0] = -gx
-    a[0, 1] = -gy
-    a[0, 2] = -gz
+    W[0, W_A] = -gx
+    W[0, W_A + 1] = -gy
+    W[0, W_A + 2] = -gz
     wpx = wpy = wpz = 0.0
     dwpx = dwpy = dwpz = 0.0
     for i in range(N):
-        zx = R[i, 0, 2]
-        zy = R[i, 1, 2]
-        zz = R[i, 2, 2]
+        zx = W[i, W_R + 2]
+        zy = W[i, W_R + 5]
+        zz = W[i, W_R + 8]
         k = active[i]
         v = qd[k] if k >= 0 else 0.0
         acc = qdd[k] if k >= 0 else 0.0
@@ -196,58 +187,61 @@ def nb_rnea(arm, wk, qd, qdd, with_gravity, tau):
         dwx = dwpx + zx * acc + cx
         dwy = dwpy + zy * acc + cy
         dwz = dwpz + zz * acc + cz
-        w[i, 0] = wx
-        w[i, 1] = wy
-        w[i, 2] = wz
-        dw[i, 0] = dwx
-        dw[i, 1] = dwy
-        dw[i, 2] = dwz
-        rx = o[i + 1, 0] - o[i, 0]
-        ry = o[i + 1, 1] - o[i, 1]
-        rz = o[i + 1, 2] - o[i, 2]
+        W[i, W_W] = wx
+        W[i, W_W + 1] = wy
+        W[i, W_W + 2] = wz
+        W[i, W_DW] = dwx
+        W[i, W_DW + 1] = dwy
+        W[i, W_DW + 2] = dwz
+        rx = W[i + 1, W_O] - W[i, W_O]
+        ry = W[i + 1, W_O + 1] - W[i, W_O + 1]
+        rz = W[i + 1, W_O + 2] - W[i, W_O + 2]
         t1 = _cross(dwx, dwy, dwz, rx, ry, rz)
         u = _cross(wx, wy, wz, rx, ry, rz)
         t2 = _cross(wx, wy, wz, u[0], u[1], u[2])
-        a[i + 1, 0] = a[i, 0] + t1[0] + t2[0]
-        a[i + 1, 1] = a[i, 1] + t1[1] + t2[1]
-        a[i + 1, 2] = a[i, 2] + t1[2] + t2[2]
+        W[i + 1, W_A] = W[i, W_A] + t1[0] + t2[0]
+        W[i + 1, W_A + 1] = W[i, W_A + 1] + t1[1] + t2[1]
+        W[i + 1, W_A + 2] = W[i, W_A + 2] + t1[2] + t2[2]
         wpx, wpy, wpz = wx, wy, wz
         dwpx, dwpy, dwpz = dwx, dwy, dwz
     # backward pass: force F_i and moment N_i (about o[i]) that link i-1 applies on link i
     fx = fy = fz = 0.0
     mx = my = mz = 0.0
     for i in range(N - 1, -1, -1):
-        m_i = mass[i]
-        rcx = cpos[i, 0] - o[i, 0]
-        rcy = cpos[i, 1] - o[i, 1]
-        rcz = cpos[i, 2] - o[i, 2]
-        wx = w[i, 0]
-        wy = w[i, 1]
-        wz = w[i, 2]
-        dwx = dw[i, 0]
-        dwy = dw[i, 1]
-        dwz = dw[i, 2]
+        m_i = P[i, L_MASS]
+        rcx = W[i, W_C] - W[i, W_O]
+        rcy = W[i, W_C + 1] - W[i, W_O + 1]
+        rcz = W[i, W_C + 2] - W[i, W_O + 2]
+        wx = W[i, W_W]
+        wy = W[i, W_W + 1]
+        wz = W[i, W_W + 2]
+        dwx = W[i, W_DW]
+        dwy = W[i, W_DW + 1]
+        dwz = W[i, W_DW + 2]
         t1 = _cross(dwx, dwy, dwz, rcx, rcy, rcz)
         u = _cross(wx, wy, wz, rcx, rcy, rcz)
         t2 = _cross(wx, wy, wz, u[0], u[1], u[2])
-        acx = a[i, 0] + t1[0] + t2[0]
-        acy = a[i, 1] + t1[1] + t2[1]
-        acz = a[i, 2] + t1[2] + t2[2]
-        Fx = m_i * acx
-        Fy = m_i * acy
-        Fz = m_i * acz
-        Iwx = I[i, 0, 0] * wx + I[i, 0, 1] * wy + I[i, 0, 2] * wz
-        Iwy = I[i, 1, 0] * wx + I[i, 1, 1] * wy + I[i, 1, 2] * wz
-        Iwz = I[i, 2, 0] * wx + I[i, 2, 1] * wy + I[i, 2, 2] * wz
+        Fx = m_i * (W[i, W_A] + t1[0] + t2[0])
+        Fy = m_i * (W[i, W_A + 1] + t1[1] + t2[1])
+        Fz = m_i * (W[i, W_A + 2] + t1[2] + t2[2])
+        I00 = W[i, W_I]
+        I01 = W[i, W_I + 1]
+        I02 = W[i, W_I + 2]
+        I11 = W[i, W_I + 4]
+        I12 = W[i, W_I + 5]
+        I22 = W[i, W_I + 8]
+        Iwx = I00 * wx + I01 * wy + I02 * wz
+        Iwy = I01 * wx + I11 * wy + I12 * wz
+        Iwz = I02 * wx + I12 * wy + I22 * wz
         gyro = _cross(wx, wy, wz, Iwx, Iwy, Iwz)
-        Nx = I[i, 0, 0] * dwx + I[i, 0, 1] * dwy + I[i, 0, 2] * dwz + gyro[0]
-        Ny = I[i, 1, 0] * dwx + I[i, 1, 1] * dwy + I[i, 1, 2] * dwz + gyro[1]
-        Nz = I[i, 2, 0] * dwx + I[i, 2, 1] * dwy + I[i, 2, 2] * dwz + gyro[2]
+        Nx = I00 * dwx + I01 * dwy + I02 * dwz + gyro[0]
+        Ny = I01 * dwx + I11 * dwy + I12 * dwz + gyro[1]
+        Nz = I02 * dwx + I12 * dwy + I22 * dwz + gyro[2]
         # moment about o[i]: own (about COM) + r_c x F + child moment + r_child x f_child
         rc = _cross(rcx, rcy, rcz, Fx, Fy, Fz)
-        rox = o[i + 1, 0] - o[i, 0]
-        roy = o[i + 1, 1] - o[i, 1]
-        roz = o[i + 1, 2] - o[i, 2]
+        rox = W[i + 1, W_O] - W[i, W_O]
+        roy = W[i + 1, W_O + 1] - W[i, W_O + 1]
+        roz = W[i + 1, W_O + 2] - W[i, W_O + 2]
         rf = _cross(rox, roy, roz, fx, fy, fz)
         mx = Nx + rc[0] + mx + rf[0]
         my = Ny + rc[1] + my + rf[1]
@@ -257,7 +251,7 @@ def nb_rnea(arm, wk, qd, qdd, with_gravity, tau):
         fz = Fz + fz
         k = active[i]
         if k >= 0:
-            tau[k] = R[i, 0, 2] * mx + R[i, 1, 2] * my + R[i, 2, 2] * mz
+            tau[k] = W[i, W_R + 2] * mx + W[i, W_R + 5] * my + W[i, W_R + 8] * mz
 
 
 @jit_inline
@@ -265,72 +259,55 @@ def nb_mass_matrix(arm, wk, M):
     """Joint-space inertia ``M(q)`` (n, n), Property 2; needs `nb_kinematics`.
 
     Composite-rigid-body algorithm in the base frame: for joint j with axis ``z_j`` at
-    ``o_j`` and the composite body of links j..N (mass ``m``, COM ``c``, inertia ``I``
-    about ``c``), unit acceleration of joint j needs the force ``f = m z_j x (c - o_j)``
-    and the moment about ``c`` ``I z_j``; ``M[i, j] = z_i . (I z_j + (c - o_i) x f)`` for
-    joints i <= j.
+    ``o_j`` and the composite body of links j..N (mass ``m``, first moment ``s = sum m_k
+    c_k`` and inertia ``J_0`` about the base origin), unit acceleration of joint j needs
+    the force ``f = z_j x (s - m o_j)`` and the moment about the base origin
+    ``n_0 = J_0 z_j - s x (z_j x o_j)``; then ``M[i, j] = z_i . (n_0 - o_i x f)``, i <= j.
     """
-    N = arm.dh.shape[0]
+    P = arm.link
     active = arm.active
-    mass = arm.mass
-    R = wk.R
-    o = wk.o
-    cpos = wk.c
-    Iw = wk.Iw
-    # composite quantities accumulated from the tip: mass, first moment, inertia about origin
+    W = wk.W
+    N = P.shape[0]
     mc = 0.0
-    sx = sy = sz = 0.0  # sum m_k c_k
-    J00 = J01 = J02 = J11 = J12 = J22 = 0.0  # sum (I_k + m_k ([c]^T [c])) about the base origin
+    sx = sy = sz = 0.0
+    J00 = J01 = J02 = J11 = J12 = J22 = 0.0
     for j in range(N - 1, -1, -1):
-        m = mass[j]
-        cx = cpos[j, 0]
-        cy = cpos[j, 1]
-        cz = cpos[j, 2]
+        m = P[j, L_MASS]
+        cx = W[j, W_C]
+        cy = W[j, W_C + 1]
+        cz = W[j, W_C + 2]
         mc += m
         sx += m * cx
         sy += m * cy
         sz += m * cz
-        J00 += Iw[j, 0, 0] + m * (cy * cy + cz * cz)
-        J11 += Iw[j, 1, 1] + m * (cx * cx + cz * cz)
-        J22 += Iw[j, 2, 2] + m * (cx * cx + cy * cy)
-        J01 += Iw[j, 0, 1] - m * cx * cy
-        J02 += Iw[j, 0, 2] - m * cx * cz
-        J12 += Iw[j, 1, 2] - m * cy * cz
+        J00 += W[j, W_I] + m * (cy * cy + cz * cz)
+        J11 += W[j, W_I + 4] + m * (cx * cx + cz * cz)
+        J22 += W[j, W_I + 8] + m * (cx * cx + cy * cy)
+        J01 += W[j, W_I + 1] - m * cx * cy
+        J02 += W[j, W_I + 2] - m * cx * cz
+        J12 += W[j, W_I + 5] - m * cy * cz
         kj = active[j]
         if kj < 0:
             continue
-        zx = R[j, 0, 2]
-        zy = R[j, 1, 2]
-        zz = R[j, 2, 2]
-        ox = o[j, 0]
-        oy = o[j, 1]
-        oz = o[j, 2]
-        # linear momentum rate of the composite body: f = z x (s - m o)
+        zx = W[j, W_R + 2]
+        zy = W[j, W_R + 5]
+        zz = W[j, W_R + 8]
+        ox = W[j, W_O]
+        oy = W[j, W_O + 1]
+        oz = W[j, W_O + 2]
         fx, fy, fz = _cross(zx, zy, zz, sx - mc * ox, sy - mc * oy, sz - mc * oz)
-        # moment about the base origin: J z + s x (z x (-o)) ... written as
-        # n_0 = J_0 z - (m o) x (z x (s/m - o)) ... use n_0 = J_0 z + o x f - (m o) x ... :
-        # the moment about the base origin of a body rotating about the axis (z, o) is
-        # J_0 z - [s]x [o]x z + ... ; we evaluate it directly from the definition:
-        #   n_0 = sum_k I_k z + m_k c_k x (z x (c_k - o)) = J_0 z - s x (z x o) + ... below
-        jzx = J00 * zx + J01 * zy + J02 * zz
-        jzy = J01 * zx + J11 * zy + J12 * zz
-        jzz = J02 * zx + J12 * zy + J22 * zz
-        # sum_k m_k c_k x (z x (-o)) = -(s x (z x o))
         zox, zoy, zoz = _cross(zx, zy, zz, ox, oy, oz)
         t = _cross(sx, sy, sz, zox, zoy, zoz)
-        nx = jzx - t[0]
-        ny = jzy - t[1]
-        nz = jzz - t[2]
+        nx = J00 * zx + J01 * zy + J02 * zz - t[0]
+        ny = J01 * zx + J11 * zy + J12 * zz - t[1]
+        nz = J02 * zx + J12 * zy + J22 * zz - t[2]
         for i in range(j + 1):
             ki = active[i]
             if ki < 0:
                 continue
-            # moment about o_i: n_0 - o_i x f
-            ix = o[i, 0]
-            iy = o[i, 1]
-            iz = o[i, 2]
-            of = _cross(ix, iy, iz, fx, fy, fz)
-            val = R[i, 0, 2] * (nx - of[0]) + R[i, 1, 2] * (ny - of[1]) + R[i, 2, 2] * (nz - of[2])
+            of = _cross(W[i, W_O], W[i, W_O + 1], W[i, W_O + 2], fx, fy, fz)
+            val = (W[i, W_R + 2] * (nx - of[0]) + W[i, W_R + 5] * (ny - of[1])
+                   + W[i, W_R + 8] * (nz - of[2]))
             M[ki, kj] = val
             M[kj, ki] = val
 
@@ -359,14 +336,15 @@ def nb_bias(arm, wk, qd, h):
 def nb_coriolis(arm, wk, qd, C):
     """Christoffel-symbol Coriolis matrix ``C(q, qd)`` (n, n), Property 1.
 
-    ``C[:, j] = (h(qd + s e_j) - h(qd) - h(s e_j)) / (2 s)`` with ``h`` the gravity-free
-    velocity product; exact for any ``s`` because ``h`` is a quadratic form.
+    ``C[:, j] = (h(qd + e_j) - h(qd) - h(e_j)) / 2`` with ``h`` the gravity-free velocity
+    product; exact because ``h`` is a quadratic form.
     """
     n = C.shape[0]
-    zero = wk.tmp_n[0]
-    v = wk.tmp_n[1]
-    h0 = wk.tmp_n[2]
-    h1 = wk.tmp_n[3]
+    tmp = wk.tmp_n
+    zero = tmp[0]
+    v = tmp[1]
+    h0 = tmp[2]
+    h1 = tmp[3]
     for j in range(n):
         zero[j] = 0.0
     nb_rnea(arm, wk, qd, zero, False, h0)
@@ -391,12 +369,13 @@ def nb_passivity_torque(arm, wk, qd, v, a, out):
 
     ``C(q, qd) v = (h(qd + v) - h(qd) - h(v)) / 2`` (bilinear form of the velocity product)
     and ``M a + G = RNEA(q, 0, a)``; the FBSMC's (30) needs exactly this. Uses ``wk.tmp_n``
-    rows 0-3; needs `nb_kinematics`.
+    rows 0-2; needs `nb_kinematics`.
     """
     n = out.shape[0]
-    zero = wk.tmp_n[0]
-    w = wk.tmp_n[1]
-    hw = wk.tmp_n[2]
+    tmp = wk.tmp_n
+    zero = tmp[0]
+    w = tmp[1]
+    hw = tmp[2]
     for j in range(n):
         zero[j] = 0.0
         w[j] = qd[j] + v[j]
@@ -417,24 +396,24 @@ def nb_passivity_torque(arm, wk, qd, v, a, out):
 @jit_inline
 def nb_fk(arm, wk, x):
     """End-effector position (origin of the last DH frame) (3,); needs `nb_kinematics`."""
-    N = arm.dh.shape[0]
+    N = arm.link.shape[0]
+    W = wk.W
     for r in range(3):
-        x[r] = wk.o[N, r]
+        x[r] = W[N, W_O + r]
 
 
 @jit_inline
 def nb_jacobian(arm, wk, J):
     """Position Jacobian ``d fk / d q`` (3, n): column = ``z_{i-1} x (o_N - o_{i-1})``."""
-    N = arm.dh.shape[0]
+    active = arm.active
+    W = wk.W
+    N = active.shape[0]
     for i in range(N):
-        k = arm.active[i]
+        k = active[i]
         if k < 0:
             continue
-        zx = wk.R[i, 0, 2]
-        zy = wk.R[i, 1, 2]
-        zz = wk.R[i, 2, 2]
-        c = _cross(zx, zy, zz, wk.o[N, 0] - wk.o[i, 0], wk.o[N, 1] - wk.o[i, 1],
-                   wk.o[N, 2] - wk.o[i, 2])
+        c = _cross(W[i, W_R + 2], W[i, W_R + 5], W[i, W_R + 8], W[N, W_O] - W[i, W_O],
+                   W[N, W_O + 1] - W[i, W_O + 1], W[N, W_O + 2] - W[i, W_O + 2])
         J[0, k] = c[0]
         J[1, k] = c[1]
         J[2, k] = c[2]
@@ -446,14 +425,16 @@ def nb_jacobian_dot_qd(arm, wk, qd, out):
 
     Uses the RNEA forward pass (gravity off) and the acceleration of the last origin.
     """
-    N = arm.dh.shape[0]
-    zero = wk.tmp_n[0]
-    tau = wk.tmp_n[3]
+    N = arm.link.shape[0]
+    tmp = wk.tmp_n
+    zero = tmp[0]
+    tau = tmp[3]
     for j in range(qd.shape[0]):
         zero[j] = 0.0
     nb_rnea(arm, wk, qd, zero, False, tau)
+    W = wk.W
     for r in range(3):
-        out[r] = wk.a[N, r]
+        out[r] = W[N, W_A + r]
 
 
 @jit_inline
@@ -562,18 +543,15 @@ class SerialArm:
         damp = np.zeros(N) if damping is None else _as_float_array("damping", np.atleast_1d(damping), (N,))
         if np.any(damp < 0):
             raise ValueError("damping: must be >= 0")
-        data = ArmData(
-            dh=np.stack([a_arr, alpha_arr, d_arr, off], axis=1),
-            mass=m,
-            com=c,
-            inertia=inertia_arr.copy(),
-            gravity=g,
-            active=np.arange(N, dtype=np.int64),
-            q_locked=np.zeros(N),
-            damping=damp,
-            base_R=np.eye(3),
-            base_p=np.zeros(3),
-        )
+        link = np.zeros((N, L_WIDTH))
+        link[:, L_A], link[:, L_ALPHA], link[:, L_D], link[:, L_OFF] = a_arr, alpha_arr, d_arr, off
+        link[:, L_CA], link[:, L_SA] = np.cos(alpha_arr), np.sin(alpha_arr)
+        link[:, L_MASS] = m
+        link[:, L_COM:L_COM + 3] = c
+        link[:, L_INERTIA:L_INERTIA + 9] = inertia_arr.reshape(N, 9)
+        link[:, L_DAMP] = damp
+        base = np.concatenate([np.eye(3).ravel(), np.zeros(3)])
+        data = ArmData(link=link, active=np.arange(N, dtype=np.int64), base=base, gravity=g)
         return cls(data)
 
     # ---- structure -------------------------------------------------------------------
@@ -584,7 +562,33 @@ class SerialArm:
 
     @property
     def n_links(self) -> int:
-        return int(self.data.dh.shape[0])
+        return int(self.data.link.shape[0])
+
+    # named views of the flat parameters (read-only use)
+    @property
+    def dh(self) -> np.ndarray:
+        """(N, 4) [a, alpha, d, theta_offset]."""
+        return self.data.link[:, [L_A, L_ALPHA, L_D, L_OFF]]
+
+    @property
+    def mass(self) -> np.ndarray:
+        return self.data.link[:, L_MASS]
+
+    @property
+    def com(self) -> np.ndarray:
+        return self.data.link[:, L_COM:L_COM + 3]
+
+    @property
+    def inertia(self) -> np.ndarray:
+        return self.data.link[:, L_INERTIA:L_INERTIA + 9].reshape(-1, 3, 3)
+
+    @property
+    def gravity(self) -> np.ndarray:
+        return self.data.gravity
+
+    @property
+    def base_position(self) -> np.ndarray:
+        return self.data.base[9:12]
 
     def lock(self, joints: dict[int, float]) -> SerialArm:
         """Return a copy with the given joints (indices in the full chain) fixed at angles (rad).
@@ -592,39 +596,39 @@ class SerialArm:
         The paper locks joint 1 of its 3-DOF arm: ``arm.lock({0: 0.0})``.
         """
         active = self.data.active.copy()
-        q_locked = self.data.q_locked.copy()
+        link = self.data.link.copy()
         for j, angle in joints.items():
             if not 0 <= j < self.n_links:
                 raise ValueError(f"lock: joint {j} does not exist (chain has {self.n_links})")
             if not np.isfinite(angle):
                 raise ValueError(f"lock: joint {j} angle must be finite")
             active[j] = -1
-            q_locked[j] = float(angle)
+            link[j, L_QLOCK] = float(angle)
         if not np.any(active >= 0):
             raise ValueError("lock: at least one joint must stay active")
         # Leading locked links never move: fold their transforms into the base so that the
         # kernel does not spend work on them (their mass carries no dynamics).
-        D = self.data
-        R, p = D.base_R.copy(), D.base_p.copy()
+        base = self.data.base
+        R, p = base[:9].reshape(3, 3).copy(), base[9:].copy()
         first = int(np.argmax(active >= 0))
         for i in range(first):
-            Ri, pi = _dh_transform(D.dh[i, 0], D.dh[i, 1], D.dh[i, 2], D.dh[i, 3] + q_locked[i])
+            Ri, pi = _dh_transform(link[i, L_A], link[i, L_ALPHA], link[i, L_D],
+                                   link[i, L_OFF] + link[i, L_QLOCK])
             p = p + R @ pi
             R = R @ Ri
-        keep = slice(first, None)
-        active = active[keep]
+        active = active[first:]
         active[active >= 0] = np.arange(int(np.sum(active >= 0)))
-        return SerialArm(D._replace(dh=D.dh[keep].copy(), mass=D.mass[keep].copy(),
-                                    com=D.com[keep].copy(), inertia=D.inertia[keep].copy(),
-                                    active=active, q_locked=q_locked[keep].copy(),
-                                    damping=D.damping[keep].copy(), base_R=R, base_p=p))
+        return SerialArm(self.data._replace(link=link[first:].copy(), active=active,
+                                            base=np.concatenate([R.ravel(), p])))
 
     def with_masses(self, scale: float) -> SerialArm:
         """Copy with every link mass and inertia scaled (model-mismatch studies)."""
         if not (np.isfinite(scale) and scale > 0):
             raise ValueError("scale: must be a positive finite number")
-        return SerialArm(self.data._replace(mass=self.data.mass * scale,
-                                            inertia=self.data.inertia * scale))
+        link = self.data.link.copy()
+        link[:, L_MASS] *= scale
+        link[:, L_INERTIA:L_INERTIA + 9] *= scale
+        return SerialArm(self.data._replace(link=link))
 
     def work(self) -> ArmWork:
         return make_arm_work(self.n_links, self.n)
@@ -693,11 +697,7 @@ class SerialArm:
         return np.linalg.solve(M, rhs)
 
     def joint_damping(self) -> np.ndarray:
-        out = np.zeros(self.n)
-        for i, k in enumerate(self.data.active):
-            if k >= 0:
-                out[k] = self.data.damping[i]
-        return out
+        return joint_damping(self.data)
 
     def energy(self, q, qd) -> tuple[float, float]:
         """(kinetic, potential) energy, J. Potential is ``-sum m_i g . c_i``."""
@@ -706,5 +706,6 @@ class SerialArm:
         nb_mass_matrix(self.data, wk, M)
         qd = self._q(qd, "qd")
         kin = 0.5 * qd @ M @ qd
-        pot = -float(np.sum(self.data.mass * (wk.c @ self.data.gravity)))
+        com_world = wk.W[:self.n_links, W_C:W_C + 3]
+        pot = -float(np.sum(self.mass * (com_world @ self.data.gravity)))
         return float(kin), pot

@@ -23,6 +23,7 @@ from .._jit import jit, jit_inline
 from .arm import (
     ArmData,
     ArmWork,
+    joint_damping,
     make_arm_work,
     nb_bias,
     nb_cholesky_solve,
@@ -68,12 +69,9 @@ class PlantWork(NamedTuple):
 
 
 def make_plant_work(arm: ArmData, n: int) -> PlantWork:
-    N = arm.dh.shape[0]
+    N = arm.link.shape[0]
     z = np.zeros
-    damping = np.zeros(n)
-    for i in range(N):
-        if arm.active[i] >= 0:
-            damping[arm.active[i]] = arm.damping[i]
+    damping = joint_damping(arm)
     return PlantWork(make_arm_work(N, n), z((n, n)), z((n, n)), z((3, n)), z(n), z(n), z(n),
                      z(3), z(3), z(3), z(n), z(n), z(4 * n), z(4 * n), z(4 * n), z(4 * n),
                      z(4 * n), np.zeros(1, dtype=np.int64), damping, z(n), z(n))
