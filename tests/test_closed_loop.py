@@ -83,3 +83,40 @@ def test_diverging_run_reports_time_state_and_keeps_partial_data(change, state):
     finite = np.isfinite(q[:, 0])
     assert finite[0] and not finite[-1]
     assert np.all(finite[ds.time.values < st["time"] - 1e-3])
+
+
+def test_switch_is_the_only_difference_between_variants():
+    """With estimates equal to the measurements ("passthrough"), feedback "estimated" and
+    "measured" give the same trajectories to 1e-6 rad, with the case-1 faults present."""
+    sc = load_scenario("case1").replace(variants={
+        "measured": {"estimator": "passthrough", "feedback": "measured"},
+        "estimated": {"estimator": "passthrough", "feedback": "estimated"},
+        "paper_measured": {"estimator": "paper_eso", "feedback": "measured"}},
+        faults=[{"sensor": "encoder", "channel": 0, "kind": "step", "onset_s": 0.5,
+                 "magnitude": 10.0}])
+    ds = simulate(sc, t_end=1.5)
+    a = ds.q.sel(variant="measured").values
+    b = ds.q.sel(variant="estimated").values
+    assert np.max(np.abs(a - b)) < 1e-6
+    # and the estimator running alongside does not touch a measured-feedback loop
+    c = ds.q.sel(variant="paper_measured").values
+    assert np.max(np.abs(a - c)) < 1e-6
+
+
+def test_case1_metrics_converge_in_the_step_size():
+    """Case-1 metrics at dt = 1e-5 and 5e-6 agree within 2 % (joint 2, fault at 10 s)."""
+    from hydroftc.analysis.metrics import compute_metrics
+
+    sc = load_scenario("case1").replace(faults=[{
+        "sensor": "encoder", "channel": 0, "kind": "step", "onset_s": 10.0,
+        "magnitude": 10.0}], variants={
+        "no_ftc": {"estimator": "paper_eso", "feedback": "measured"},
+        "ftc_paper": {"estimator": "paper_eso", "feedback": "estimated"}})
+    m = {}
+    for dt, every in ((1e-5, 100), (5e-6, 200)):
+        s = sc.replace(**{"time.dt": dt, "time.save_every": every})
+        m[dt] = compute_metrics(simulate(s, t_end=13.0))["variants"]
+    for v in ("no_ftc", "ftc_paper"):
+        for key in ("joint_rmse_after_own_fault_deg", "fault_estimate_rmse_deg"):
+            a, b = m[1e-5][v][key][0], m[5e-6][v][key][0]
+            assert abs(a - b) <= 0.02 * abs(b), (v, key, a, b)

@@ -209,7 +209,7 @@ class Impedance(_Model):
 
 class Variant(_Model):
     label: str = ""
-    estimator: Literal["paper_eso", "jump_hold", "gravity_ekf"] = "paper_eso"
+    estimator: Literal["paper_eso", "jump_hold", "gravity_ekf", "passthrough"] = "paper_eso"
     feedback: Literal["measured", "estimated"] = "measured"
     model_state: Literal["true", "measured", "estimated"] | None = None
 

@@ -63,8 +63,12 @@ R_DT, R_IK_MU, R_IK_TOL, R_DELTA, R_GAMMA_DELTA, R_X3D_TAU, R_LEVANT_L, R_NOISE_
     R_NOISE_FORCE, R_NOISE_P = range(10)
 N_SETTINGS = 10
 # estimators
-EST_PAPER, EST_JUMP_HOLD, EST_EKF = range(3)
-ESTIMATORS = {"paper_eso": EST_PAPER, "jump_hold": EST_JUMP_HOLD, "gravity_ekf": EST_EKF}
+EST_PAPER, EST_JUMP_HOLD, EST_EKF, EST_PASS = range(4)
+# "passthrough": the estimates are the measurements (encoder reading, its Levant derivative,
+# zero fault); with feedback "estimated" it must reproduce feedback "measured" exactly,
+# which tests that the reconfiguration switch is the only difference between variants.
+ESTIMATORS = {"paper_eso": EST_PAPER, "jump_hold": EST_JUMP_HOLD, "gravity_ekf": EST_EKF,
+              "passthrough": EST_PASS}
 # status codes
 ST_OK, ST_NONFINITE, ST_BOUNDS, ST_IK, ST_MASS = range(5)
 
@@ -291,6 +295,9 @@ def run_kernel(inp, buf, step0, step1, row0):
                 nb_levant_step(buf.lev[j], y[j], h, st[R_LEVANT_L], inp.levant_lambdas)
                 qd_m[j] = buf.lev[j, 1]
             # ---- robust ESO (13)/(38) ---------------------------------------------
+            # its encoder part needs the model acceleration; skipped when another estimator
+            # feeds the loop (its force part below serves every estimator)
+            paper = cfg[C_ESTIMATOR] == EST_PAPER
             ms = cfg[C_MODEL_STATE]
             for j in range(n):
                 if ms == 0:
@@ -302,11 +309,14 @@ def run_kernel(inp, buf, step0, step1, row0):
                 else:
                     q_c[j] = buf.z[j, 0]
                     qd_c[j] = buf.z[j, 1]
-            if not _model_acceleration(inp, buf, q_c, qd_c, x3m, fm, acc):
+            if paper and not _model_acceleration(inp, buf, q_c, qd_c, x3m, fm, acc):
                 buf.status[0] = ST_MASS
                 buf.status[1] = step
                 buf.t_fail[0] = t
                 break
+            if not paper:
+                for j in range(n):
+                    acc[j] = 0.0  # the unused encoder part of (13) just holds
             ours = cfg[C_ESTIMATOR] == EST_JUMP_HOLD
             ekf = cfg[C_ESTIMATOR] == EST_EKF
             # model force K_e pen(fk(q_hat)) n at the selected estimator's angle estimate
@@ -350,8 +360,14 @@ def run_kernel(inp, buf, step0, step1, row0):
                     buf.t_fail[0] = t
                     break
             # selected estimates: q_est, qd_est, fault_est, y_hat
+            passthrough = cfg[C_ESTIMATOR] == EST_PASS
             for j in range(n):
-                if ekf:
+                if passthrough:
+                    q_e[j] = y[j]
+                    qd_e[j] = qd_m[j]
+                    f1_e[j] = 0.0
+                    y_e[j] = y[j]
+                elif ekf:
                     q_e[j] = buf.ekf_st.x[j]
                     qd_e[j] = buf.ekf_st.x[n + j]
                     f1_e[j] = buf.ekf_st.x[2 * n + j]
@@ -373,7 +389,7 @@ def run_kernel(inp, buf, step0, step1, row0):
                 q_c[j] = q_e[j] if cfg[C_RQ] else y[j]
                 qd_c[j] = qd_e[j] if cfg[C_RQD] else qd_m[j]
             for k in range(3):
-                F_c[k] = fm[k] - buf.zf2[k] if cfg[C_RF] else fm[k]
+                F_c[k] = fm[k] - buf.zf2[k] if (cfg[C_RF] and not passthrough) else fm[k]
             # ---- outer loop: PB-IC and IK ---------------------------------------------
             if mode == MODE_TASK:
                 nb_impedance_step(inp.imp, buf.imp_st, F_c, Fd, h, imp_acc)
