@@ -143,9 +143,9 @@ def analysis_inputs(sc: Scenario):
     if sc.trajectory.mode == "joint":
         poses = np.array([[evaluate(c, t)[0, 0] for c in chans] for t in ts])
     else:
-        from .simulate.runner import _initial_pose
+        from .simulate.runner import initial_pose
 
-        q = _initial_pose(sc, model, chans)
+        q = initial_pose(sc, model, chans)
         poses = []
         for t in ts:
             X = np.array([evaluate(chans[k], t)[0, 0] for k in range(3)])

@@ -42,7 +42,7 @@ from ..scenario import Scenario, ScenarioError, load_scenario
 from . import kernel as K
 from . import signals as S
 
-__all__ = ["SimulationSetup", "build_setup", "initial_state", "reference_channels", "simulate"]
+__all__ = ["SimulationSetup", "build_setup", "initial_pose", "initial_state", "reference_channels", "run_variant", "simulate", "to_dataset"]
 
 AXES = ("x", "y", "z")
 STATUS_TEXT = {K.ST_OK: "ok", K.ST_NONFINITE: "diverged", K.ST_BOUNDS: "diverged",
@@ -120,7 +120,7 @@ def initial_state(model: RobotModel, q0: np.ndarray) -> np.ndarray:
     return x
 
 
-def _initial_pose(sc: Scenario, model: RobotModel, chans) -> np.ndarray:
+def initial_pose(sc: Scenario, model: RobotModel, chans) -> np.ndarray:
     n = model.arm.n
     if sc.trajectory.mode == "joint":
         from ..control.trajectories import evaluate
@@ -172,7 +172,7 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
     h = t.dt * t.ctrl_every
     chans = reference_channels(sc, n)
     traj, counts = stack_channels(chans)
-    q0 = _initial_pose(sc, model, chans)
+    q0 = initial_pose(sc, model, chans)
     x0 = initial_state(plant, q0)
     if sc.trajectory.mode == "joint":  # start on the trajectory: zero initial tracking error
         from ..control.trajectories import evaluate
