@@ -83,7 +83,14 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import jit, jit_inline
-from ..model.arm import joint_damping, nb_bias, nb_kinematics, nb_mass_matrix
+from ..model.arm import (
+    joint_damping,
+    nb_bias,
+    nb_cholesky_apply,
+    nb_cholesky_factor,
+    nb_kinematics,
+    nb_mass_matrix,
+)
 
 __all__ = ["EkfGains", "EkfParams", "EkfState", "make_ekf", "nb_ekf_step", "reset",
            "run_offline"]
@@ -227,40 +234,6 @@ def reset(state: EkfState, y0, qd0, p_fault, p_q: float = 1e-6, p_qd: float = 1.
 
 
 @jit_inline
-def _chol(A, L):
-    """Cholesky factor ``A = L L^T`` into L (lower); False when A is not positive definite."""
-    n = A.shape[0]
-    for i in range(n):
-        for j in range(i + 1):
-            s = A[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            if i == j:
-                if not s > 0.0:
-                    return False
-                L[i, i] = np.sqrt(s)
-            else:
-                L[i, j] = s / L[j, j]
-    return True
-
-
-@jit_inline
-def _chol_solve(L, b, x):
-    """Solve ``L L^T x = b`` (b and x may not alias)."""
-    n = L.shape[0]
-    for i in range(n):
-        s = b[i]
-        for k in range(i):
-            s -= L[i, k] * x[k]
-        x[i] = s / L[i, i]
-    for i in range(n - 1, -1, -1):
-        s = x[i]
-        for k in range(i + 1, n):
-            s -= L[k, i] * x[k]
-        x[i] = s / L[i, i]
-
-
-@jit_inline
 def _model_jacobian(P, S, arm, wk, u, full):
     """``a0 = a(x_q, x_qd, u)`` and, if ``full``, the central differences ``da/dq``, ``da/dqd``.
 
@@ -294,7 +267,7 @@ def _model_jacobian(P, S, arm, wk, u, full):
             qb[jq] += sq * eps
         nb_kinematics(arm, qb, wk)
         nb_mass_matrix(arm, wk, Mm)
-        if not _chol(Mm, LM):
+        if not nb_cholesky_factor(Mm, LM):
             ok = False
             break
         n_vel = 2 * n + 1 if (k == 0 and full) else 1
@@ -308,7 +281,7 @@ def _model_jacobian(P, S, arm, wk, u, full):
             nb_bias(arm, wk, qdb, hb)
             for i in range(n):
                 rhs[i] = u[i] - hb[i] - damp[i] * qdb[i]
-            _chol_solve(LM, rhs, acc)
+            nb_cholesky_apply(LM, rhs, acc)
             if k == 0:
                 if m == 0:
                     for i in range(n):
@@ -400,13 +373,13 @@ def _update(P, S, y):
         for j in range(n):
             Sm[i, j] = Pm[i, j] + Pm[i, f0 + j] + Pm[f0 + i, j] + Pm[f0 + i, f0 + j]
         Sm[i, i] += R[i]
-    if not _chol(Sm, LS):
+    if not nb_cholesky_factor(Sm, LS):
         return False
     # K = P H^T S^-1, row by row (S symmetric)
     for r in range(m):
         for j in range(n):
             rhs[j] = Pm[r, j] + Pm[r, f0 + j]
-        _chol_solve(LS, rhs, tmp)
+        nb_cholesky_apply(LS, rhs, tmp)
         for j in range(n):
             K[r, j] = tmp[j]
     for i in range(n):

@@ -438,11 +438,8 @@ def nb_jacobian_dot_qd(arm, wk, qd, out):
 
 
 @jit_inline
-def nb_cholesky_solve(A, b, x, L):
-    """Solve ``A x = b`` for symmetric positive definite A (n, n), using buffer L (n, n).
-
-    Returns False when A is not positive definite (x untouched then).
-    """
+def nb_cholesky_factor(A, L):
+    """Cholesky factor ``A = L L^T`` into L (lower); False when A is not positive definite."""
     n = A.shape[0]
     for i in range(n):
         for j in range(i + 1):
@@ -450,11 +447,18 @@ def nb_cholesky_solve(A, b, x, L):
             for k in range(j):
                 s -= L[i, k] * L[j, k]
             if i == j:
-                if s <= 0.0:
+                if not s > 0.0:
                     return False
                 L[i, i] = np.sqrt(s)
             else:
                 L[i, j] = s / L[j, j]
+    return True
+
+
+@jit_inline
+def nb_cholesky_apply(L, b, x):
+    """Solve ``L L^T x = b`` with the factor of `nb_cholesky_factor` (b, x not aliased)."""
+    n = L.shape[0]
     for i in range(n):
         s = b[i]
         for k in range(i):
@@ -465,6 +469,17 @@ def nb_cholesky_solve(A, b, x, L):
         for k in range(i + 1, n):
             s -= L[k, i] * x[k]
         x[i] = s / L[i, i]
+
+
+@jit_inline
+def nb_cholesky_solve(A, b, x, L):
+    """Solve ``A x = b`` for symmetric positive definite A (n, n), using buffer L (n, n).
+
+    Returns False when A is not positive definite (x untouched then).
+    """
+    if not nb_cholesky_factor(A, L):
+        return False
+    nb_cholesky_apply(L, b, x)
     return True
 
 
