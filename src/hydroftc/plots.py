@@ -416,6 +416,7 @@ def fig_force_fault(ds: xr.Dataset) -> Figure:
     _marks(ax, onsets, np.empty(0), label=True, what="force fault")
     _marks(ax_e, onsets, np.empty(0), label=False)
     ax_e.axhline(0.0, color="0.6", lw=0.6)
+    _clip_to_fault(ax, ax_e, real[ref])
     ax.set_title("(a) magnitude of the force-sensor fault", loc="left", fontsize="medium")
     ax_e.set_title("(b) estimation error", loc="left", fontsize="medium")
     ax.set_ylabel(f"fault $f_{{ss2,{ax_name}}}$ [N]")
@@ -425,6 +426,20 @@ def fig_force_fault(ds: xr.Dataset) -> Figure:
     _finish_time_axis(ds, ax_e)
     fig.suptitle(f"{_scenario(ds)}: force-sensor fault estimation (Fig. 9 equivalent)")
     return fig
+
+
+def _clip_to_fault(ax, ax_e, fault) -> None:
+    """Keep the axes on the scale of the real fault: an estimate that diverges (the paper's
+    ESO off-loop) would otherwise flatten every other curve; the title says it is clipped."""
+    if fault is None or not np.any(np.isfinite(fault)):
+        return
+    span = max(float(np.nanmax(np.abs(fault))), 1.0)
+    lo, hi = ax.get_ylim()
+    if hi - lo > 6 * span:
+        ax.set_ylim(-2.0 * span, 2.0 * span)
+        ax_e.set_ylim(-2.0 * span, 2.0 * span)
+        ax.text(0.99, 0.02, "axes clipped to 2x the fault size", transform=ax.transAxes,
+                ha="right", va="bottom", fontsize="small", color="0.4")
 
 
 def wall_offset(ds: xr.Dataset) -> float | None:
