@@ -194,3 +194,67 @@ def test_leakage_eso_recovers_constant_leakage(fgu, xl):
     x3_true = 400.0 + (fgu - xl) * t
     bound = abs(xl) * t * np.exp(-w * t) * (1 + tol) + abs(fgu - xl) * h + 1e-9
     assert np.all(np.abs(x3h - x3_true) <= bound)
+
+
+def test_encoder_offset_estimated_in_contact_within_predicted_time():
+    """A 1-DOF link held against a wall (exact model, no noise): the wall stiffness makes a
+    constant encoder offset observable (A1 in contact is Hurwitz for n = 1, unlike free
+    motion), and the ESO (13) estimates it to 1 % within 1.5x the time its slowest
+    linearised mode predicts; the envelope of the error decays at that mode's rate (10 %).
+
+    Gains alpha1 = 50, alpha2 = 5 (sigma1, eta_f1, eta_f2 as in the paper) give that mode a
+    damping of 2.4 1/s. With the paper's alpha1 = alpha2 = 2 it is 0.099 1/s at this pose,
+    and sampling the coupling at h removes about omega^2 h / 2 of it (0.034 1/s at
+    h = 1e-5 s): the reason the paper's ESO rings in case 2 (docs/reproduction.md)."""
+    import numba as nb
+
+    from hydroftc.analysis import eso_error_matrix
+    from hydroftc.estimation.eso import EsoGains, LeakageGains, discretise_eso, nb_eso_step
+    from hydroftc.model.arm import SerialArm
+
+    L, m = 0.5, 2.0
+    rod = np.diag([1e-4, m * L**2 / 12, m * L**2 / 12])
+    arm = SerialArm.from_dh(a=[L], alpha=[0.0], d=[0.0], theta_offset=[0.0], mass=[m],
+                            com=[[-L / 2, 0.0, 0.0]], inertia=[rod], gravity=(0.0, 0.0, -9.81))
+    q0, Ke, nrm = 0.3, 5000.0, np.array([0.0, -1.0, 0.0])
+    X0 = arm.fk([q0])
+    offset = 0.002 + nrm @ X0  # 2 mm penetration at the true pose
+    F = Ke * (offset - nrm @ X0) * nrm
+    g = EsoGains(1, 0.1, 50.0, 5.0, 4.0, 200.0)
+    A = eso_error_matrix(arm, np.array([q0]), g.as_mapping(LeakageGains(1)), K_e=Ke, nrm=nrm,
+                         in_contact=True, model_state="true")
+    ev = np.linalg.eigvals(A)
+    assert np.all(ev.real < 0)  # observable in contact for n = 1
+    slow = float(np.max(ev.real))
+    h, f1 = 1e-5, 0.01
+    P = discretise_eso(g, LeakageGains(1), h)
+    Minv = 1.0 / arm.mass_matrix([q0])[0, 0]
+    Jn = arm.jacobian([q0])[:, 0]
+
+    @nb.njit
+    def run(z, zf2, n_steps, err):
+        acc = np.zeros(1)
+        fmodel = np.zeros(3)
+        y = np.array([q0 + f1])
+        for k in range(n_steps):
+            q = z[0, 0]
+            pen = offset - (nrm[0] * L * np.cos(q) + nrm[1] * L * np.sin(q))
+            for r in range(3):
+                fmodel[r] = Ke * max(pen, 0.0) * nrm[r]
+            # exact model at the true state: M^-1 (tau - G) = -M^-1 J^T F, plus (13)'s
+            # M^-1 J^T (F_m - xf2_hat) with F_m = F
+            acc[0] = -Minv * (Jn[0] * zf2[0] + Jn[1] * zf2[1] + Jn[2] * zf2[2])
+            nb_eso_step(P, z, zf2, y, acc, F, fmodel)
+            err[k] = z[0, 2] - f1
+
+    t_pred = np.log(100.0 * 3.0) / -slow  # to 1 %, from an excitation up to 3x the offset
+    n_steps = int(1.5 * t_pred / h)
+    err = np.empty(n_steps)
+    run(np.array([[q0 + f1, 0.0, 0.0]]), F.copy(), n_steps, err)
+    t = (np.arange(n_steps) + 1) * h
+    assert np.all(np.abs(err[t >= 1.5 * t_pred - 1e-9]) < 0.01 * f1)
+    late = t > 0.3 * t_pred
+    env_t, env = t[late], np.abs(err[late])
+    peaks = (env[1:-1] > env[:-2]) & (env[1:-1] >= env[2:])
+    rate = np.polyfit(env_t[1:-1][peaks], np.log(env[1:-1][peaks]), 1)[0]
+    assert abs(rate - slow) < 0.1 * abs(slow), (rate, slow)
