@@ -174,6 +174,19 @@ def _plot(ax: Axes, t: np.ndarray, y: np.ndarray | None, scale: float = 1.0, **k
         ax.plot(t, y * scale, lw=kw.pop("lw", 1.2), **kw)
 
 
+def _paper_lines(ax: Axes, ax_e: Axes, t: np.ndarray, desired, measured, real, est_measured,
+                 est_real, scale: float = 1.0) -> None:
+    """The paper's five lines on `ax` and the two error curves on `ax_e`."""
+    for y, style in ((desired, _DESIRED), (measured, _MEASURED), (real, _REAL),
+                     (est_measured, _EST_MEASURED), (est_real, _EST_REAL)):
+        _plot(ax, t, y, scale, **style)
+    if real is not None and desired is not None:
+        _plot(ax_e, t, real - desired, scale, color="tab:red", ls="-", label="real - desired")
+    if est_real is not None and real is not None:
+        _plot(ax_e, t, est_real - real, scale, color="tab:purple", ls="--",
+              label="estimated real - real")
+
+
 def _marks(
     ax: Axes, onsets: list[float], detections: np.ndarray, *, label: bool, what: str = "fault"
 ) -> None:
@@ -246,31 +259,8 @@ def fig_tracking(ds: xr.Dataset, variant: str) -> Figure:
                 "fault_detected",
             )
         }
-        _plot(ax, t, sig["q_desired"], k, **_DESIRED)
-        _plot(ax, t, sig["q_measured"], k, **_MEASURED)
-        _plot(ax, t, sig["q"], k, **_REAL)
-        _plot(ax, t, sig["q_measured_est"], k, **_EST_MEASURED)
-        _plot(ax, t, sig["q_est"], k, **_EST_REAL)
-        if sig["q"] is not None and sig["q_desired"] is not None:
-            _plot(
-                ax_e,
-                t,
-                sig["q"] - sig["q_desired"],
-                k,
-                color="tab:red",
-                ls="-",
-                label="real - desired",
-            )
-        if sig["q_est"] is not None and sig["q"] is not None:
-            _plot(
-                ax_e,
-                t,
-                sig["q_est"] - sig["q"],
-                k,
-                color="tab:purple",
-                ls="--",
-                label="estimated real - real",
-            )
+        _paper_lines(ax, ax_e, t, sig["q_desired"], sig["q_measured"], sig["q"],
+                     sig["q_measured_est"], sig["q_est"], k)
         on = _onset(t, sig["fault_encoder"])
         onsets = [on] if on is not None else []
         det = _rises(t, sig["fault_detected"])
@@ -347,29 +337,8 @@ def fig_force(ds: xr.Dataset, variant: str) -> Figure:
             "fault_force",
         )
     }
-    _plot(ax, t, sig["force_desired"], **_DESIRED)
-    _plot(ax, t, sig["force_measured"], **_MEASURED)
-    _plot(ax, t, sig["force"], **_REAL)
-    _plot(ax, t, sig["force_measured_est"], **_EST_MEASURED)
-    _plot(ax, t, sig["force_est"], **_EST_REAL)
-    if sig["force"] is not None and sig["force_desired"] is not None:
-        _plot(
-            ax_e,
-            t,
-            sig["force"] - sig["force_desired"],
-            color="tab:red",
-            ls="-",
-            label="real - desired",
-        )
-    if sig["force_est"] is not None and sig["force"] is not None:
-        _plot(
-            ax_e,
-            t,
-            sig["force_est"] - sig["force"],
-            color="tab:purple",
-            ls="--",
-            label="estimated real - real",
-        )
+    _paper_lines(ax, ax_e, t, sig["force_desired"], sig["force_measured"], sig["force"],
+                 sig["force_measured_est"], sig["force_est"])
     on = _onset(t, sig["fault_force"])
     onsets = [on] if on is not None else []
     _marks(ax, onsets, np.empty(0), label=True, what="force fault")
