@@ -92,6 +92,7 @@ class KernelInput(NamedTuple):
     config: np.ndarray  # int64 (N_CONFIG,)
     settings: np.ndarray  # float64 (N_SETTINGS,)
     sig_off: np.ndarray  # int64 signal offsets
+    damp_m: np.ndarray  # (n,) joint friction of the nominal model
 
 
 class KernelBuffers(NamedTuple):
@@ -113,7 +114,6 @@ class KernelBuffers(NamedTuple):
     C: np.ndarray
     L: np.ndarray
     J: np.ndarray  # (3, n)
-    A: np.ndarray  # (n, n)
     vn: np.ndarray  # (14, n) scratch vectors
     ve: np.ndarray  # (6, n) selected estimates, x3d, J^T F_c
     v3: np.ndarray  # (12, 3) scratch 3-vectors
@@ -162,7 +162,7 @@ def _model_acceleration(inp, buf, q, qd, x3m, fm, out):
         for k in range(3):
             jtf += buf.J[k, j] * (fm[k] - buf.zf2[k])
         _, dxdq = nb_geometry(inp.hyd_m, j, q[j])
-        rhs[j] = dxdq * x3m[j] + jtf - hvec[j] - buf.pw.damping[j] * qd[j]
+        rhs[j] = dxdq * x3m[j] + jtf - hvec[j] - inp.damp_m[j] * qd[j]
     return nb_cholesky_solve(buf.M, rhs, out, buf.L)
 
 

@@ -33,7 +33,7 @@ from ..estimation.ekf import EkfGains, make_ekf, reset
 from ..estimation.eso import MODEL_STATES, EsoGains, LeakageGains, discretise_eso
 from ..estimation.levant import levant_gains
 from ..faults import fault_row
-from ..model.arm import make_arm_work
+from ..model.arm import joint_damping, make_arm_work
 from ..model.environment import Wall
 from ..model.hydraulics import actuator_table
 from ..model.library import RobotModel, get_model
@@ -231,7 +231,8 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
             plant.arm.data, actuator_table(list(plant.actuators)), wall,
             model.arm.data, actuator_table(list(model.actuators)), wall.copy(),
             traj, counts, _fault_table(sc), eso_d, fb.array(), imp,
-            levant_gains(ob.levant_order), det_params, ekf_params, cfg, st, off)
+            levant_gains(ob.levant_order), det_params, ekf_params, cfg, st, off,
+            joint_damping(model.arm.data))
     n_save = n_steps // t.save_every + 1
     qd_ref0 = x0[n:2 * n].copy()
     return SimulationSetup(sc, plant, model, n_steps, n_save, x0, inputs, width, ekf_gains,
@@ -254,7 +255,7 @@ def _buffers(setup: SimulationSetup, inp) -> K.KernelBuffers:
         zl=z((n, 2)), lev=z((n, order + 1)), imp_st=z(9), det_st=det_state,
         ekf_st=ekf_state, wk_ekf=make_arm_work(N, n),
         fault_state=z(inp.faults.shape[0]), M=z((n, n)), C=z((n, n)), L=z((n, n)),
-        J=z((3, n)), A=z((n, n)), vn=z((14, n)), ve=z((6, n)), v3=z((12, 3)),
+        J=z((3, n)), vn=z((14, n)), ve=z((6, n)), v3=z((12, 3)),
         ctrl=z((6, n)), out=np.full((setup.n_save, setup.width), np.nan),
         status=np.zeros(3, dtype=np.int64), t_fail=z(1))
 
