@@ -125,14 +125,31 @@ def _run(faults, times, dt=0.0, n=2, force_desired_on=True, in_contact=True):
     faults = np.atleast_2d(np.asarray(faults))
     state = np.zeros(faults.shape[0])
     enc_out, f_out = [], []
-    enc, force = np.zeros(n), np.zeros(3)
+    enc, force, pres = np.zeros(n), np.zeros(3), np.zeros(2 * n)
     for i, t in enumerate(times):
         fd = force_desired_on(t) if callable(force_desired_on) else force_desired_on
-        nb_fault_values(faults, state, float(t), dt, fd, in_contact, enc, force)
+        nb_fault_values(faults, state, float(t), dt, fd, in_contact, enc, force, pres)
+        assert not np.any(pres)  # these tests inject no pressure fault
         enc_out.append(enc.copy())
         f_out.append(force.copy())
         assert i == len(enc_out) - 1
     return np.array(enc_out), np.array(f_out)
+
+
+def test_pressure_fault_goes_to_its_chamber_only():
+    """A pressure-sensor fault on chamber 2 of joint 1 (n = 2) lands in channel n + 1 of
+    the pressure vector [P1 (n), P2 (n)], nowhere else."""
+    from hydroftc.faults import pressure_channel
+
+    n = 2
+    row = fault_row("pressure", pressure_channel(1, 2, n), "ramp", 1.0, 4e5, duration=2.0)
+    state = np.zeros(1)
+    enc, force, pres = np.zeros(n), np.zeros(3), np.zeros(2 * n)
+    nb_fault_values(row[None, :], state, 2.0, 0.0, True, True, enc, force, pres)
+    np.testing.assert_allclose(pres, [0.0, 0.0, 0.0, 2e5])
+    assert not np.any(enc) and not np.any(force)
+    with pytest.raises(ValueError, match="chamber"):
+        pressure_channel(0, 3, n)
 
 
 def test_step_fault():

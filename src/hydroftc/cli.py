@@ -54,10 +54,8 @@ def run(scenario: str,
 
     sc = _load(scenario)
     try:
-        if dt is not None or t_end is not None:
-            sc = sc.replace(**{"time.dt": dt if dt is not None else sc.time.dt,
-                               "time.t_end": t_end if t_end is not None else sc.time.t_end})
-        setup = build_setup(sc, variant=variant)
+        setup = build_setup(sc, dt=dt, t_end=t_end, variant=variant)
+        sc = setup.scenario
     except (ScenarioError, ValueError) as err:
         _fail(str(err))
     outdir = out if out is not None else Path("out") / sc.name

@@ -1,7 +1,17 @@
 """Sensor fault profiles and sensor models, eqs. (9), (40), (44).
 
-Encoders read ``y = q + f_ss1 + noise``, the force sensor ``F_m = F_ext + f_ss2 + noise``,
-pressure sensors are fault-free (Assumption 3) with optional noise.
+Encoders read ``y = q + f_ss1 + noise``, the force sensor ``F_m = F_ext + f_ss2 + noise``
+and the chamber pressure sensors ``P_m = P + f_p + noise``. The paper assumes fault-free
+pressure sensors (Assumption 3); hydroftc gives them the same fault kinds so that the
+assumption can be tested. Pressure channels are ordered as the plant state:
+``[P1 of joints 0..n-1, P2 of joints 0..n-1]`` (`pressure_channel`).
+
+Noise is counter-based (`nb_normal`): sample ``k`` of stream ``s`` is a pure function of
+``(seed, s, k)``, so the sequence does not depend on how a run is split into chunks or on
+its horizon, and every sensor channel has its own stream (keys from numpy's
+``SeedSequence.spawn``, `noise_keys`). The generator is SplitMix64 (Steele, Lea and
+Flood 2014) evaluated at position ``k`` (it is a counter-based generator: state
+``key + (k + 1) * gamma``, output a 64-bit mixer), with a Box-Muller transform.
 
 Each fault is one row of a table (columns ``F_*``); the faults on one channel add up.
 Profiles (``t' = t - onset``, zero before the onset and after ``end``):
@@ -24,9 +34,10 @@ import numpy as np
 
 from ._jit import jit
 
-__all__ = ["FAULT_KINDS", "GATES", "SENSORS", "fault_row", "nb_fault_values"]
+__all__ = ["FAULT_KINDS", "GATES", "SENSORS", "fault_row", "nb_fault_values", "nb_normal",
+           "noise_keys", "pressure_channel"]
 
-SENSORS = {"encoder": 0, "force": 1}
+SENSORS = {"encoder": 0, "force": 1, "pressure": 2}
 FAULT_KINDS = {"step": 0, "ramp": 1, "sinusoid": 2, "drift": 3, "intermittent": 4}
 GATES = {"always": 0, "force_desired": 1, "contact": 2}
 
@@ -57,10 +68,26 @@ def fault_row(sensor: str, channel: int, kind: str, onset: float, magnitude: flo
     return r
 
 
+def pressure_channel(joint: int, chamber: int, n: int) -> int:
+    """Index of the pressure sensor of ``chamber`` (1 or 2) of ``joint`` among the 2n."""
+    if chamber not in (1, 2):
+        raise ValueError(f"chamber: must be 1 or 2, got {chamber!r}")
+    return (chamber - 1) * n + joint
+
+
+#: Relative tolerance (in steps) with which a sample time counts as reaching an event time:
+#: ``k * dt`` is computed in floating point, and an onset at 10 s must not slip by a step
+#: because ``1e6 * 1e-5`` rounds below 10.
+EVENT_TOL = 1e-9
+
+
 @jit
 def _profile(row, t):
     tp = t - row[F_ONSET]
-    if tp < 0.0 or t >= row[F_END]:
+    if tp < -EVENT_TOL * (1.0 + abs(row[F_ONSET])) or t >= row[F_END]:
+        return 0.0
+    if tp < 0.0:
+        tp = 0.0
         return 0.0
     kind = int(row[F_KIND])
     mag = row[F_MAG]
@@ -77,8 +104,8 @@ def _profile(row, t):
 
 
 @jit
-def nb_fault_values(faults, state, t, dt, force_desired_on, in_contact, enc, force):
-    """Add every fault's current value to `enc` (n,) and `force` (3,) (zeroed here).
+def nb_fault_values(faults, state, t, dt, force_desired_on, in_contact, enc, force, pres):
+    """Add every fault's current value to `enc` (n,), `force` (3,), `pres` (2n,) (zeroed here).
 
     `state` (n_faults,) holds the rate limiters' outputs and is advanced by `dt`.
     """
@@ -86,6 +113,8 @@ def nb_fault_values(faults, state, t, dt, force_desired_on, in_contact, enc, for
         enc[j] = 0.0
     for j in range(3):
         force[j] = 0.0
+    for j in range(pres.shape[0]):
+        pres[j] = 0.0
     for k in range(faults.shape[0]):
         row = faults[k]
         v = _profile(row, t)
@@ -104,5 +133,42 @@ def nb_fault_values(faults, state, t, dt, force_desired_on, in_contact, enc, for
         ch = int(row[F_CHANNEL])
         if row[F_SENSOR] == 0:
             enc[ch] += v
-        else:
+        elif row[F_SENSOR] == 1:
             force[ch] += v
+        else:
+            pres[ch] += v
+
+
+def noise_keys(seed: int, n_streams: int) -> np.ndarray:
+    """One independent 64-bit key per noise stream, spawned from ``SeedSequence(seed)``."""
+    children = np.random.SeedSequence(seed).spawn(n_streams)
+    return np.array([c.generate_state(1, np.uint64)[0] for c in children], dtype=np.uint64)
+
+
+_GAMMA = np.uint64(0x9E3779B97F4A7C15)
+_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
+_MIX2 = np.uint64(0x94D049BB133111EB)
+_S30 = np.uint64(30)
+_S27 = np.uint64(27)
+_S31 = np.uint64(31)
+_S11 = np.uint64(11)
+_ONE = np.uint64(1)
+
+
+@jit
+def _uniform(key, counter):
+    """Uniform in (0, 1) at position `counter` (uint64) of the stream `key` (uint64)."""
+    z = key + (counter + _ONE) * _GAMMA
+    z = (z ^ (z >> _S30)) * _MIX1
+    z = (z ^ (z >> _S27)) * _MIX2
+    z = z ^ (z >> _S31)
+    return ((z >> _S11) + 0.5) * (1.0 / 9007199254740992.0)
+
+
+@jit
+def nb_normal(key, k):
+    """Standard normal sample number `k` (int >= 0) of the stream `key` (Box-Muller)."""
+    c = np.uint64(2) * np.uint64(k)
+    u1 = _uniform(key, c)
+    u2 = _uniform(key, c + _ONE)
+    return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)

@@ -47,11 +47,18 @@ class TimeSettings(_Model):
 
 
 class ModelMismatch(_Model):
-    """Plant parameters relative to the controller's nominal model (1 = exact model)."""
+    """Plant parameters relative to the controller's nominal model (1 = exact model).
+
+    The nominal model (observers, controller, IK) uses the scenario's values; the plant
+    uses them changed as below: masses, leakage and bulk modulus scaled, and the wall's
+    stiffness scaled and its offset moved by ``wall_offset_m`` along its normal.
+    """
 
     mass_scale: Pos = 1.0
     leakage_scale: Pos = 1.0
     bulk_modulus_scale: Pos = 1.0
+    wall_stiffness_scale: Pos = 1.0
+    wall_offset_m: Finite = 0.0
 
 
 class JointTrajectory(_Model):
@@ -119,11 +126,17 @@ class Environment(_Model):
 
 
 class Fault(_Model):
-    sensor: Literal["encoder", "force"]
-    channel: Annotated[int, Field(ge=0)]  # joint index (0 = first active joint) or axis 0..2
+    """One sensor fault. ``channel``: the joint index (0 = first active joint) for encoder
+    and pressure faults, the axis 0..2 for the force sensor; pressure faults also name the
+    ``chamber`` (1: head side A1, 2: rod side A2). Magnitudes: deg (encoder), N (force),
+    Pa (pressure); drift rates per second."""
+
+    sensor: Literal["encoder", "force", "pressure"]
+    channel: Annotated[int, Field(ge=0)]
+    chamber: Literal[1, 2] | None = None
     kind: Literal["step", "ramp", "sinusoid", "drift", "intermittent"] = "step"
     onset_s: NonNeg = 0.0
-    magnitude: Finite = 0.0  # deg (encoder) or N (force); drift: deg/s or N/s
+    magnitude: Finite = 0.0  # deg (encoder), N (force) or Pa (pressure); drift: per s
     duration_s: NonNeg = 0.0  # ramp: time to reach the magnitude
     frequency_hz: NonNeg = 0.0  # sinusoid
     period_s: NonNeg = 0.0  # intermittent
@@ -136,6 +149,8 @@ class Fault(_Model):
     def _params(self):
         if self.sensor == "force" and self.channel > 2:
             raise ValueError("channel of a force fault is an axis: 0, 1 or 2")
+        if (self.sensor == "pressure") != (self.chamber is not None):
+            raise ValueError("chamber (1 or 2) is needed for a pressure fault, and only there")
         if self.kind == "ramp" and self.duration_s <= 0:
             raise ValueError("duration_s must be > 0 for a ramp fault")
         if self.kind == "sinusoid" and self.frequency_hz <= 0:
@@ -148,10 +163,25 @@ class Fault(_Model):
 
 
 class Noise(_Model):
+    """The noise the simulated sensors produce (white, Gaussian, one sample per control
+    step, an independent stream per sensor channel spawned from ``seed``)."""
+
     encoder_deg: NonNeg = 0.0  # standard deviation
     force_N: NonNeg = 0.0
     pressure_Pa: NonNeg = 0.0
     seed: Annotated[int, Field(ge=0, lt=2**31)] = 1
+
+
+class EstimatorAssumptions(_Model):
+    """The sensor noise the estimators are tuned for, which need not be the noise the
+    simulation injects (``[noise]``): the jump-hold gate ``max(k_sigma sd, r_min)`` and the
+    EKF's ``R`` use ``encoder_noise_deg``; the force-fault flag threshold is
+    ``max(force_threshold_N, k_sigma force_noise_N)``. Defaults are datasheet-like: an
+    8192-count/rev encoder (quantisation step 0.044 deg, sd 0.044/sqrt(12) = 0.0127 deg)
+    and a 6-axis force/torque sensor with 0.05 N noise."""
+
+    encoder_noise_deg: NonNeg = 0.0127
+    force_noise_N: NonNeg = 0.05
 
 
 class Observer(_Model):
@@ -224,6 +254,7 @@ class Scenario(_Model):
     environment: Environment = Environment()
     faults: list[Fault] = []
     noise: Noise = Noise()
+    estimator_assumptions: EstimatorAssumptions = EstimatorAssumptions()
     observer: Observer = Observer()
     jump_hold: JumpHold = JumpHold()
     ekf: Ekf = Ekf()
@@ -305,7 +336,7 @@ def check(sc: Scenario) -> None:
         raise ScenarioError(f"trajectory.joint: {len(sc.trajectory.joint)} entries for an arm "
                             f"with {n} active joints")
     for k, f in enumerate(sc.faults):
-        if f.sensor == "encoder" and f.channel >= n:
+        if f.sensor in ("encoder", "pressure") and f.channel >= n:
             raise ScenarioError(f"faults.{k}.channel: joint {f.channel} does not exist "
                                 f"(the arm has {n} active joints: 0..{n - 1})")
     if sc.trajectory.mode == "joint":

@@ -85,7 +85,14 @@ class DetectorState(NamedTuple):
     force_flag: np.ndarray  # (1,)
 
 
-def make_detector(g: JumpHoldGains, sigma_enc: float, h: float, n: int):
+def make_detector(g: JumpHoldGains, sigma_enc: float, h: float, n: int,
+                  sigma_force: float = 0.0):
+    """Parameters and a zero state of the jump-hold observer for n joints at period h.
+
+    sigma_enc (rad), sigma_force (N): the ASSUMED sensor noise standard deviations; the
+    encoder gate is ``max(k_sigma sigma_enc, r_min)``, the force flag threshold
+    ``max(force_threshold, k_sigma sigma_force)``.
+    """
     w = g.omega
     l1, l2, l3 = 3 * w, 3 * w**2, w**3
     A = np.array([[-l1, 1.0, 0.0], [-l2, 0.0, 1.0], [-l3, 0.0, 0.0]])
@@ -95,7 +102,7 @@ def make_detector(g: JumpHoldGains, sigma_enc: float, h: float, n: int):
     Phi, Gam = zoh(A, B, h)
     Po, Go = zoh(Ao, Bo, h)
     params = DetectorParams(Phi, Gam, Po, Go, np.array([g.threshold(sigma_enc)]),
-                            np.array([g.force_threshold]),
+                            np.array([max(g.force_threshold, g.k_sigma * sigma_force)]),
                             np.array([int(g.n_confirm)], dtype=np.int64))
     state = DetectorState(np.zeros((n, 3)), np.zeros(n), np.zeros(n),
                           np.zeros(n, dtype=np.int64), np.zeros(n), np.zeros(1))

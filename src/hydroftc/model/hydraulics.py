@@ -20,8 +20,11 @@ Valve flows (7) with spool ``x_v = K_v u``, ``u`` saturated to ``+-u_max``. The 
 ``sqrt(P_s - P1)`` is replaced by the signed square root ``sign(dp) sqrt(|dp|)`` (identical
 inside ``P_t <= P <= P_s``, and it models back-flow instead of taking the root of a negative
 number), with a laminar linear region ``|dp| < dp_lam`` that keeps the flow Lipschitz.
-Pressures are kept physical by a documented limit model: at ``p_min`` (cavitation) no further
-decrease and at ``p_max`` (relief) no further increase.
+Pressures are kept physical by a documented limit model: at ``p_min`` (cavitation: the
+oil's vapour pressure, absolute) no further decrease and at ``p_max`` (port relief) no
+further increase; the plant's RK4 step ends with a projection onto ``[p_min, p_max]``
+(`hydroftc.model.plant`). Pressures above ``P_s`` below the relief are physical: a load
+that drives the actuator compresses a chamber and pushes oil back through the P port.
 
 Actuator force/torque (5): ``tau = dx_a/dq (A1 P1 - A2 P2)``; the paper's state
 ``x3 = A1 P1 - A2 P2`` (8) and its derivative ``x3' = f + g u - x_l`` (9)-(10).

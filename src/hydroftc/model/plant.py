@@ -11,6 +11,13 @@ Right-hand side::
     P'  = chamber continuity with valve flows                                (6), (7)
 
 The valve input ``u`` (V, one per joint) is held constant over a step (zero-order hold).
+
+Pressure limits. A chamber pressure cannot fall below the cavitation floor ``p_min`` (the
+oil's vapour pressure; dissolved-air release is not modelled) nor rise above the port
+relief ``p_max``. The right-hand side stops a pressure at a limit (`nb_chamber_rates`);
+because an RK4 step can still step past a limit between evaluations, `nb_rk4_step` ends
+with a projection onto ``[p_min, p_max]``, so every state it returns is physical and the
+bounds check in the kernel can be exact.
 """
 
 from __future__ import annotations
@@ -33,7 +40,7 @@ from .arm import (
     nb_mass_matrix,
 )
 from .environment import nb_contact_force
-from .hydraulics import nb_chamber_rates, nb_torque
+from .hydraulics import H_PMAX, H_PMIN, nb_chamber_rates, nb_torque
 
 __all__ = ["PlantWork", "make_plant_work", "nb_plant_rhs", "nb_rk4_step", "state_slices"]
 
@@ -150,3 +157,11 @@ def nb_rk4_step(arm, hyd, env, pw, x, u, dt):
     nb_plant_rhs(arm, hyd, env, pw, xs, u, k4)
     for j in range(m):
         x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+    n = u.shape[0]
+    for c in range(2 * n):  # cavitation floor and relief (module docstring)
+        j = c % n
+        p = x[2 * n + c]
+        if p < hyd[j, H_PMIN]:
+            x[2 * n + c] = hyd[j, H_PMIN]
+        elif p > hyd[j, H_PMAX]:
+            x[2 * n + c] = hyd[j, H_PMAX]

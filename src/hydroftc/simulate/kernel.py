@@ -8,6 +8,16 @@ physical-bounds checks, decimated saving.
 
 Everything the loop needs arrives in `KernelInput` (parameters as flat arrays, integer mode
 flags) and `KernelBuffers` (work arrays allocated once by the runner).
+
+What the controller may see: only the `_sense` stage reads the plant (state ``x``, its
+outputs in ``pw``, the plant's parameters ``inp.arm``/``inp.hyd``/``inp.env`` and the
+fault table); it writes the sensor readings ``y`` (encoders), ``pm`` (chamber pressures),
+``fm`` (force sensor). Observers, the reconfiguration switch and the controllers work on
+those readings and on the nominal model (``*_m``) only; besides `_sense`, the plant state
+is touched by the plant step, the bounds check and the saving of outputs (tests check
+this on the source). Noise sample ``k`` (the control-step index) of each sensor channel is
+a function of the seed, the channel and ``k`` only (`faults.nb_normal`), so a run gives
+the same samples however it is split into chunks.
 """
 
 from __future__ import annotations
@@ -25,7 +35,7 @@ from ..estimation.detector import nb_detector_step, nb_jump_hold_step
 from ..estimation.ekf import nb_ekf_step
 from ..estimation.eso import nb_eso_step, nb_leakage_step
 from ..estimation.levant import nb_levant_step
-from ..faults import nb_fault_values
+from ..faults import nb_fault_values, nb_normal
 from ..model.arm import (
     nb_bias,
     nb_cholesky_solve,
@@ -54,14 +64,15 @@ from . import signals as S
 
 # configuration integers (indices into KernelInput.config)
 C_STEPS, C_CTRL_EVERY, C_SAVE_EVERY, C_MODE, C_MODEL_STATE, C_RQ, C_RQD, C_RF, C_X3D, \
-    C_SEED, C_IK_ITERS, C_ESTIMATOR = range(12)
-N_CONFIG = 12
+    C_IK_ITERS, C_ESTIMATOR = range(11)
+N_CONFIG = 11
 MODE_JOINT = 0
 MODE_TASK = 1
 # real-valued settings (indices into KernelInput.settings)
-R_DT, R_IK_MU, R_IK_TOL, R_DELTA, R_GAMMA_DELTA, R_X3D_TAU, R_LEVANT_L, R_NOISE_ENC, \
-    R_NOISE_FORCE, R_NOISE_P = range(10)
-N_SETTINGS = 10
+# R_STEPS_PER_S: 1/dt when that is an integer (then t = step / (1/dt) is exact), else 0
+R_DT, R_IK_MU, R_IK_TOL, R_DELTA, R_GAMMA_DELTA, R_X3D_TAU, R_LEVANT_L, \
+    R_STEPS_PER_S = range(8)
+N_SETTINGS = 8
 # estimators
 EST_PAPER, EST_JUMP_HOLD, EST_EKF, EST_PASS = range(4)
 # "passthrough": the estimates are the measurements (encoder reading, its Levant derivative,
@@ -93,6 +104,8 @@ class KernelInput(NamedTuple):
     settings: np.ndarray  # float64 (N_SETTINGS,)
     sig_off: np.ndarray  # int64 signal offsets
     damp_m: np.ndarray  # (n,) joint friction of the nominal model
+    noise_keys: np.ndarray  # uint64 (3n + 3,): streams of encoders, pressures P1, P2, force
+    noise_sigma: np.ndarray  # (3n + 3,) standard deviations: rad, Pa, N (same order)
 
 
 class KernelBuffers(NamedTuple):
@@ -110,6 +123,8 @@ class KernelBuffers(NamedTuple):
     ekf_st: tuple  # EkfState (reset by the runner)
     wk_ekf: tuple  # ArmWork for the EKF
     fault_state: np.ndarray  # (n_faults,)
+    pm: np.ndarray  # (2n,) measured chamber pressures [P1 (n), P2 (n)], Pa
+    fp: np.ndarray  # (2n,) true pressure-sensor faults, Pa
     M: np.ndarray  # (n, n)
     C: np.ndarray
     L: np.ndarray
@@ -184,24 +199,148 @@ def _model_force(inp, buf, q, out):
         out[2] = env[E_KE] * pen * env[E_NZ]
 
 
+@jit
+def _sense(inp, buf, k, t, h, fd_on, y, fm, f1, f2):
+    """Sensors (9) at control sample `k` (time t): the only stage that reads the plant.
+
+    Writes the readings ``y`` (n,) rad, ``buf.pm`` (2n,) Pa, ``fm`` (3,) N, and the true
+    faults ``f1`` (n,), ``f2`` (3,), ``buf.fp`` (2n,) for the outputs.
+    """
+    x = buf.x
+    pw = buf.pw
+    n = y.shape[0]
+    _plant_outputs(inp, pw, x, n)
+    in_contact = pw.F[0] != 0.0 or pw.F[1] != 0.0 or pw.F[2] != 0.0
+    nb_fault_values(inp.faults, buf.fault_state, t, h, fd_on, in_contact, f1, f2, buf.fp)
+    keys = inp.noise_keys
+    sig = inp.noise_sigma
+    for j in range(n):
+        y[j] = x[j] + f1[j]
+        if sig[j] > 0.0:
+            y[j] += sig[j] * nb_normal(keys[j], k)
+    for c in range(2 * n):
+        s = n + c
+        buf.pm[c] = x[2 * n + c] + buf.fp[c]
+        if sig[s] > 0.0:
+            buf.pm[c] += sig[s] * nb_normal(keys[s], k)
+    for a in range(3):
+        s = 3 * n + a
+        fm[a] = pw.F[a] + f2[a]
+        if sig[s] > 0.0:
+            fm[a] += sig[s] * nb_normal(keys[s], k)
+
+
+@jit
+def _oracle_state(buf, j, q, qd):
+    """The paper's (13) as written evaluates its model at the TRUE x1, x2: an oracle that
+    only a simulation has (``model_state = "true"``; such variants are labelled oracle)."""
+    q[j] = buf.x[j]
+    qd[j] = buf.x[buf.u.shape[0] + j]
+
+
+@jit
+def _check_state(inp, buf, step, dt):
+    """Physical-bounds check after a plant step; sets ``buf.status`` and ``buf.t_fail``."""
+    x = buf.x
+    n = buf.u.shape[0]
+    for k in range(4 * n):
+        if not np.isfinite(x[k]):
+            buf.status[0] = ST_NONFINITE
+            buf.status[2] = k
+            break
+    if buf.status[0] == ST_OK:
+        for j in range(n):
+            if x[j] < inp.hyd[j, H_QMIN] or x[j] > inp.hyd[j, H_QMAX]:
+                buf.status[0] = ST_BOUNDS
+                buf.status[2] = j
+                break
+            for c in (2, 3):
+                p = x[c * n + j]  # exact: the plant step keeps p in [p_min, p_max]
+                if p < inp.hyd[j, H_PMIN] or p > inp.hyd[j, H_PMAX]:
+                    buf.status[0] = ST_BOUNDS
+                    buf.status[2] = c * n + j
+    if buf.pw.flag[0] != 0:
+        buf.status[0] = ST_MASS
+    if buf.status[0] != ST_OK:
+        buf.status[1] = step + 1
+        buf.t_fail[0] = (step + 1) * dt
+
+
+@jit
+def _save_row(inp, buf, row, mode, y, f1, f2, fm, x1d, x3m, fmodel, Fd, Xd, Xref):
+    """Write output row `row`: the plant state at this step and the controller's signals
+    of the last control step (true quantities are recorded here, never fed back)."""
+    x = buf.x
+    pw = buf.pw
+    out = buf.out
+    n = y.shape[0]
+    b = inp.sig_off
+    _plant_outputs(inp, pw, x, n)
+    q_e = buf.ve[0]
+    qd_e = buf.ve[1]
+    f1_e = buf.ve[2]
+    y_e = buf.ve[3]
+    x3d_val = buf.ve[4]
+    qd_m = buf.vn[1]
+    delta_hat = buf.ctrl[2]
+    s1v = buf.ctrl[4]
+    s2v = buf.ctrl[5]
+    for j in range(n):
+        out[row, b[S.S_Q] + j] = x[j]
+        out[row, b[S.S_QM] + j] = y[j]
+        out[row, b[S.S_QE] + j] = q_e[j]
+        out[row, b[S.S_QME] + j] = y_e[j]
+        out[row, b[S.S_QDES] + j] = x1d[j]
+        out[row, b[S.S_QD] + j] = x[n + j]
+        out[row, b[S.S_QDE] + j] = qd_e[j]
+        out[row, b[S.S_QDM] + j] = qd_m[j]
+        out[row, b[S.S_F1] + j] = f1[j]
+        out[row, b[S.S_F1E] + j] = f1_e[j]
+        out[row, b[S.S_DET] + j] = buf.det_st.flag[j]
+        out[row, b[S.S_P1] + j] = x[2 * n + j]
+        out[row, b[S.S_P2] + j] = x[3 * n + j]
+        out[row, b[S.S_P1M] + j] = buf.pm[j]
+        out[row, b[S.S_P2M] + j] = buf.pm[n + j]
+        out[row, b[S.S_U] + j] = buf.u[j]
+        out[row, b[S.S_X3] + j] = x3m[j]
+        out[row, b[S.S_X3D] + j] = x3d_val[j]
+        out[row, b[S.S_S1] + j] = s1v[j]
+        out[row, b[S.S_S2] + j] = s2v[j]
+        out[row, b[S.S_DH] + j] = delta_hat[j]
+        _, _, xl, _ = nb_x3_terms(inp.hyd, j, x[j], x[n + j], x[2 * n + j],
+                                  x[3 * n + j], 1.0)
+        out[row, b[S.S_LEAK] + j] = xl
+        out[row, b[S.S_LEAKE] + j] = buf.zl[j, 1]
+    for k in range(3):
+        out[row, b[S.S_F] + k] = pw.F[k]
+        out[row, b[S.S_FM] + k] = fm[k]
+        out[row, b[S.S_FME] + k] = fmodel[k] + buf.zf2[k]
+        out[row, b[S.S_FE] + k] = fm[k] - buf.zf2[k]
+        out[row, b[S.S_FD] + k] = Fd[k]
+        out[row, b[S.S_F2] + k] = f2[k]
+        out[row, b[S.S_F2E] + k] = buf.zf2[k]
+        out[row, b[S.S_X] + k] = pw.X[k]
+        out[row, b[S.S_XD] + k] = Xd[k]
+        out[row, b[S.S_XREF] + k] = Xref[k] if mode == MODE_TASK else Xd[k]
+    out[row, b[S.S_FDET]] = buf.det_st.force_flag[0]
+
+
 @jit_entry
 def run_kernel(inp, buf, step0, step1, row0):
     """Run plant steps ``step0 <= step < step1`` of ``config[C_STEPS]``; returns rows saved.
 
-    All loop state lives in `buf`, so a run can be split into chunks (progress reporting).
+    All loop state lives in `buf` (and noise depends on the step index only), so a run can
+    be split into chunks (progress reporting) without changing a single sample.
     """
     cfg = inp.config
     st = inp.settings
     n = buf.u.shape[0]
     dt = st[R_DT]
+    steps_per_s = st[R_STEPS_PER_S]
     ctrl_every = cfg[C_CTRL_EVERY]
     save_every = cfg[C_SAVE_EVERY]
     h = dt * ctrl_every
     mode = cfg[C_MODE]
-    np.random.seed(cfg[C_SEED])
-    pw = buf.pw
-    x = buf.x
-    off = inp.sig_off
     # named scratch vectors
     y = buf.vn[0]
     qd_m = buf.vn[1]
@@ -218,6 +357,7 @@ def run_kernel(inp, buf, step0, step1, row0):
     fgu = buf.vn[12]  # f + g u of each joint for the leakage ESO
     tau_meas = buf.vn[13]  # joint torque from the pressure sensors (EKF input)
     tau_ext = buf.ve[5]  # J^T F_c (EKF input)
+    pm = buf.pm
     fm = buf.v3[0]
     f2 = buf.v3[1]  # true force-sensor fault
     F_c = buf.v3[8]  # force fed to the controller
@@ -244,11 +384,8 @@ def run_kernel(inp, buf, step0, step1, row0):
     x3d_val = buf.ve[4]
     for step in range(step0, min(step1, n_steps + 1)):
         first = step == 0
-        t = step * dt
+        t = step / steps_per_s if steps_per_s > 0.0 else step * dt
         if step % ctrl_every == 0:
-            # ---- plant outputs at the current state ---------------------------------
-            _plant_outputs(inp, pw, x, n)
-            in_contact = pw.F[0] != 0.0 or pw.F[1] != 0.0 or pw.F[2] != 0.0
             # ---- references --------------------------------------------------------
             fd_on = False
             if mode == MODE_JOINT:
@@ -260,23 +397,11 @@ def run_kernel(inp, buf, step0, step1, row0):
                     Fd[k] = nb_eval(inp.traj, inp.traj_counts, 3 + k, t)[0]
                     if Fd[k] != 0.0:
                         fd_on = True
-            # ---- sensors -----------------------------------------------------------
-            nb_fault_values(inp.faults, buf.fault_state, t, h, fd_on, in_contact, f1, f2)
+            # ---- sensors (the only stage that reads the plant) -------------------------
+            _sense(inp, buf, step // ctrl_every, t, h, fd_on, y, fm, f1, f2)
             for j in range(n):
-                y[j] = x[j] + f1[j]
-                if st[R_NOISE_ENC] > 0.0:
-                    y[j] += st[R_NOISE_ENC] * np.random.normal()
-                p1 = x[2 * n + j]
-                p2 = x[3 * n + j]
-                if st[R_NOISE_P] > 0.0:
-                    p1 += st[R_NOISE_P] * np.random.normal()
-                    p2 += st[R_NOISE_P] * np.random.normal()
-                x3m[j] = inp.hyd_m[j, H_A1] * p1 - inp.hyd_m[j, H_A2] * p2
-            for k in range(3):
-                fm[k] = pw.F[k] + f2[k]
-                if st[R_NOISE_FORCE] > 0.0:
-                    fm[k] += st[R_NOISE_FORCE] * np.random.normal()
-            if first:  # the loop starts on the trajectory with converged estimators
+                x3m[j] = inp.hyd_m[j, H_A1] * pm[j] - inp.hyd_m[j, H_A2] * pm[n + j]
+            if first:  # estimators start from the first readings and the reference velocity
                 for j in range(n):
                     v0 = x2d[j] if mode == MODE_JOINT else 0.0
                     buf.z[j, 0] = y[j]
@@ -288,7 +413,10 @@ def run_kernel(inp, buf, step0, step1, row0):
                     if buf.lev.shape[1] > 2 and mode == MODE_JOINT:
                         buf.lev[j, 2] = dx2d[j]
                     buf.zl[j, 0] = x3m[j]
-                    q_ref[j] = x[j]
+                    buf.ekf_st.x[j] = y[j]
+                    buf.ekf_st.x[n + j] = v0
+                    buf.ekf_st.x[2 * n + j] = 0.0
+                    q_ref[j] = y[j]  # IK starts from the encoder readings
                 for k in range(3):
                     buf.zf2[k] = fm[k]
             for j in range(n):
@@ -301,8 +429,7 @@ def run_kernel(inp, buf, step0, step1, row0):
             ms = cfg[C_MODEL_STATE]
             for j in range(n):
                 if ms == 0:
-                    q_c[j] = x[j]
-                    qd_c[j] = x[n + j]
+                    _oracle_state(buf, j, q_c, qd_c)
                 elif ms == 1:
                     q_c[j] = y[j]
                     qd_c[j] = qd_m[j]
@@ -440,8 +567,8 @@ def run_kernel(inp, buf, step0, step1, row0):
                 x3d_prev[j] = x3d
                 x3d_val[j] = x3d
                 s2v[j] = x3m[j] - x3d
-                p1 = x[2 * n + j]
-                p2 = x[3 * n + j]
+                p1 = pm[j]  # the valve terms (31) use the pressure sensors
+                p2 = pm[n + j]
                 f_j, _, _, _ = nb_x3_terms(inp.hyd_m, j, q_c[j], qd_c[j], p1, p2, 1.0)
                 num = -f_j + buf.zl[j, 1] + x3d_dot[j] - inp.fb[j, 3] * s2v[j] \
                     - inp.fb[j, 4] * nb_sign(s2v[j]) - dxdq * s1v[j]
@@ -453,72 +580,13 @@ def run_kernel(inp, buf, step0, step1, row0):
             nb_leakage_step(inp.eso, buf.zl, x3m, fgu)
         # ---- save (state at t, controller signals of the last control step) -----------
         if step % save_every == 0 and row < buf.out.shape[0]:
-            out = buf.out
-            _plant_outputs(inp, pw, x, n)
-            for j in range(n):
-                b = off
-                out[row, b[S.S_Q] + j] = x[j]
-                out[row, b[S.S_QM] + j] = y[j]
-                out[row, b[S.S_QE] + j] = q_e[j]
-                out[row, b[S.S_QME] + j] = y_e[j]
-                out[row, b[S.S_QDES] + j] = x1d[j]
-                out[row, b[S.S_QD] + j] = x[n + j]
-                out[row, b[S.S_QDE] + j] = qd_e[j]
-                out[row, b[S.S_QDM] + j] = qd_m[j]
-                out[row, b[S.S_F1] + j] = f1[j]
-                out[row, b[S.S_F1E] + j] = f1_e[j]
-                out[row, b[S.S_DET] + j] = buf.det_st.flag[j]
-                out[row, b[S.S_P1] + j] = x[2 * n + j]
-                out[row, b[S.S_P2] + j] = x[3 * n + j]
-                out[row, b[S.S_U] + j] = buf.u[j]
-                out[row, b[S.S_X3] + j] = x3m[j]
-                out[row, b[S.S_X3D] + j] = x3d_val[j]
-                out[row, b[S.S_S1] + j] = s1v[j]
-                out[row, b[S.S_S2] + j] = s2v[j]
-                out[row, b[S.S_DH] + j] = delta_hat[j]
-                _, _, xl, _ = nb_x3_terms(inp.hyd, j, x[j], x[n + j], x[2 * n + j],
-                                          x[3 * n + j], 1.0)
-                out[row, b[S.S_LEAK] + j] = xl
-                out[row, b[S.S_LEAKE] + j] = buf.zl[j, 1]
-            for k in range(3):
-                b = off
-                out[row, b[S.S_F] + k] = pw.F[k]
-                out[row, b[S.S_FM] + k] = fm[k]
-                out[row, b[S.S_FME] + k] = fmodel[k] + buf.zf2[k]
-                out[row, b[S.S_FE] + k] = fm[k] - buf.zf2[k]
-                out[row, b[S.S_FD] + k] = Fd[k]
-                out[row, b[S.S_F2] + k] = f2[k]
-                out[row, b[S.S_F2E] + k] = buf.zf2[k]
-                out[row, b[S.S_X] + k] = pw.X[k]
-                out[row, b[S.S_XD] + k] = Xd[k]
-                out[row, b[S.S_XREF] + k] = Xref[k] if mode == MODE_TASK else Xd[k]
-            out[row, off[S.S_FDET]] = buf.det_st.force_flag[0]
+            _save_row(inp, buf, row, mode, y, f1, f2, fm, x1d, x3m, fmodel, Fd, Xd, Xref)
             row += 1
         if step == n_steps:
             break
-        # ---- plant step -------------------------------------------------------------------
-        nb_rk4_step(inp.arm, inp.hyd, inp.env, pw, x, buf.u, dt)
-        # ---- physical-bounds checks ------------------------------------------------------
-        for k in range(4 * n):
-            if not np.isfinite(x[k]):
-                buf.status[0] = ST_NONFINITE
-                buf.status[2] = k
-                break
-        if buf.status[0] == ST_OK:
-            for j in range(n):
-                if x[j] < inp.hyd[j, H_QMIN] or x[j] > inp.hyd[j, H_QMAX]:
-                    buf.status[0] = ST_BOUNDS
-                    buf.status[2] = j
-                    break
-                for c in (2, 3):
-                    p = x[c * n + j]
-                    if p < inp.hyd[j, H_PMIN] - 1e5 or p > inp.hyd[j, H_PMAX] + 1e5:
-                        buf.status[0] = ST_BOUNDS
-                        buf.status[2] = c * n + j
-        if pw.flag[0] != 0:
-            buf.status[0] = ST_MASS
+        # ---- plant step and physical-bounds check ------------------------------------------
+        nb_rk4_step(inp.arm, inp.hyd, inp.env, buf.pw, buf.x, buf.u, dt)
+        _check_state(inp, buf, step, dt)
         if buf.status[0] != ST_OK:
-            buf.status[1] = step + 1
-            buf.t_fail[0] = (step + 1) * dt
             break
     return row

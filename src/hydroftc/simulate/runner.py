@@ -32,7 +32,7 @@ from ..estimation.detector import JumpHoldGains, make_detector
 from ..estimation.ekf import EkfGains, make_ekf, reset
 from ..estimation.eso import MODEL_STATES, EsoGains, LeakageGains, discretise_eso
 from ..estimation.levant import levant_gains
-from ..faults import fault_row
+from ..faults import fault_row, noise_keys, pressure_channel
 from ..model.arm import joint_damping, make_arm_work
 from ..model.environment import Wall
 from ..model.hydraulics import actuator_table
@@ -81,22 +81,51 @@ def reference_channels(sc: Scenario, n: int) -> list[np.ndarray]:
     return chans
 
 
-def _fault_table(sc: Scenario) -> np.ndarray:
+def _fault_table(sc: Scenario, n: int) -> np.ndarray:
     rows = []
     for f in sc.faults:
         scale = np.deg2rad(1.0) if f.sensor == "encoder" else 1.0
+        channel = pressure_channel(f.channel, f.chamber, n) if f.sensor == "pressure" \
+            else f.channel
         rows.append(fault_row(
-            f.sensor, f.channel, f.kind, f.onset_s, f.magnitude * scale,
+            f.sensor, channel, f.kind, f.onset_s, f.magnitude * scale,
             duration=f.duration_s, frequency=f.frequency_hz, rate=f.magnitude * scale,
             period=f.period_s, duty=f.duty, gate=f.gate, ramp_time=f.ramp_time_s,
             end=f.end_s))
     return np.array(rows).reshape(len(rows), -1) if rows else np.zeros((0, 10))
 
 
-def _wall(sc: Scenario) -> Wall:
+def _wall(sc: Scenario, *, plant: bool) -> Wall:
+    """The wall as the plant has it (with `model_mismatch`) or as the observers model it."""
     e = sc.environment
-    return Wall(normal=e.normal, offset=e.offset_m, stiffness=e.stiffness_N_per_m,
+    mm = sc.model_mismatch
+    stiffness = e.stiffness_N_per_m * (mm.wall_stiffness_scale if plant else 1.0)
+    offset = e.offset_m + (mm.wall_offset_m if plant else 0.0)
+    return Wall(normal=e.normal, offset=offset, stiffness=stiffness,
                 damping=e.damping_N_s_per_m, friction=e.friction, enabled=e.enabled)
+
+
+def _rescaled_time(sc: Scenario, dt: float | None, t_end: float | None) -> Scenario:
+    """`sc` with a new plant step and/or horizon. A new ``dt`` keeps the scenario's control
+    and output periods (``dt * ctrl_every``, ``dt * save_every``): the step is a numerical
+    setting, the controller's sampling period a property of the system studied, so a
+    convergence study in dt changes only the integration error."""
+    t = sc.time
+    changes: dict = {}
+    if t_end is not None:
+        changes["time.t_end"] = t_end
+    if dt is not None:
+        counts = {}
+        for field in ("ctrl_every", "save_every"):
+            period = t.dt * getattr(t, field)
+            k = round(period / dt)
+            if k < 1 or abs(k * dt - period) > 1e-9 * period:
+                raise ScenarioError(
+                    f"time.dt: {dt:g} s does not divide the {field.split('_')[0]} period "
+                    f"{period:g} s (dt * {field} of the scenario); choose dt = period / k")
+            counts[f"time.{field}"] = k
+        changes.update({"time.dt": dt, **counts})
+    return sc.replace(**changes) if changes else sc
 
 
 def initial_state(model: RobotModel, q0: np.ndarray) -> np.ndarray:
@@ -152,14 +181,11 @@ class SimulationSetup:
     inputs: dict  # variant name -> KernelInput
     width: int
     ekf_gains: EkfGains
-    qd_ref0: np.ndarray  # reference velocity at t = 0 (observers start there)
 
 
 def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = None,
                 variant: str | None = None) -> SimulationSetup:
-    if dt is not None or t_end is not None:
-        sc = sc.replace(**{"time.dt": dt if dt is not None else sc.time.dt,
-                           "time.t_end": t_end if t_end is not None else sc.time.t_end})
+    sc = _rescaled_time(sc, dt, t_end)
     if variant is not None and variant not in sc.variants:
         raise ScenarioError(f"variant: {variant!r} is not one of {sorted(sc.variants)}")
     mm = sc.model_mismatch
@@ -189,16 +215,25 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
     im = sc.impedance
     imp = ImpedanceGains(*(np.full(3, v) for v in (im.D, im.B, im.K, im.KP, im.KI))).array()
     jh = sc.jump_hold
+    assumed = sc.estimator_assumptions
+    sigma_enc_assumed = np.deg2rad(assumed.encoder_noise_deg)
     det_params, _ = make_detector(
         JumpHoldGains(jh.omega, jh.k_sigma, np.deg2rad(jh.r_min_deg), jh.n_confirm,
-                      jh.force_threshold_N), np.deg2rad(sc.noise.encoder_deg), h, n)
-    wall = _wall(sc).array()
+                      jh.force_threshold_N), sigma_enc_assumed, h, n, assumed.force_noise_N)
+    wall_plant = _wall(sc, plant=True).array()
+    wall_model = _wall(sc, plant=False).array()
     off, width = S.offsets(n)
     ek = sc.ekf
     ekf_gains = EkfGains(sigma_a=ek.sigma_a, sigma_f=ek.sigma_f,
                          jacobian_every=ek.jacobian_every)
-    ekf_params, _ = make_ekf(ekf_gains, np.deg2rad(sc.noise.encoder_deg), h, n,
-                             model.arm.data)
+    ekf_params, _ = make_ekf(ekf_gains, sigma_enc_assumed, h, n, model.arm.data)
+    # one noise stream per sensor channel: encoders (n), pressures P1, P2 (2n), force (3)
+    keys = noise_keys(sc.noise.seed, 3 * n + 3)
+    nz = sc.noise
+    sigma = np.concatenate([np.full(n, np.deg2rad(nz.encoder_deg)),
+                            np.full(2 * n, nz.pressure_Pa), np.full(3, nz.force_N)])
+    inv_dt = 1.0 / t.dt
+    steps_per_s = float(round(inv_dt)) if abs(inv_dt - round(inv_dt)) < 1e-9 * inv_dt else 0.0
     inputs = {}
     names = [variant] if variant is not None else list(sc.variants)
     for name in names:
@@ -213,7 +248,6 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
         cfg[K.C_MODEL_STATE] = MODEL_STATES[v.model_state or ob.model_state]
         cfg[K.C_RQ] = cfg[K.C_RQD] = cfg[K.C_RF] = fbk
         cfg[K.C_X3D] = X3D_DOT_METHODS[c.x3d_dot]
-        cfg[K.C_SEED] = sc.noise.seed
         cfg[K.C_IK_ITERS] = 3
         cfg[K.C_ESTIMATOR] = est
         st = np.zeros(K.N_SETTINGS)
@@ -224,19 +258,15 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
         st[K.R_GAMMA_DELTA] = c.gamma_delta
         st[K.R_X3D_TAU] = c.x3d_filter_tau_s
         st[K.R_LEVANT_L] = ob.levant_lipschitz
-        st[K.R_NOISE_ENC] = np.deg2rad(sc.noise.encoder_deg)
-        st[K.R_NOISE_FORCE] = sc.noise.force_N
-        st[K.R_NOISE_P] = sc.noise.pressure_Pa
+        st[K.R_STEPS_PER_S] = steps_per_s
         inputs[name] = K.KernelInput(
-            plant.arm.data, actuator_table(list(plant.actuators)), wall,
-            model.arm.data, actuator_table(list(model.actuators)), wall.copy(),
-            traj, counts, _fault_table(sc), eso_d, fb.array(), imp,
+            plant.arm.data, actuator_table(list(plant.actuators)), wall_plant,
+            model.arm.data, actuator_table(list(model.actuators)), wall_model,
+            traj, counts, _fault_table(sc, n), eso_d, fb.array(), imp,
             levant_gains(ob.levant_order), det_params, ekf_params, cfg, st, off,
-            joint_damping(model.arm.data))
+            joint_damping(model.arm.data), keys, sigma)
     n_save = n_steps // t.save_every + 1
-    qd_ref0 = x0[n:2 * n].copy()
-    return SimulationSetup(sc, plant, model, n_steps, n_save, x0, inputs, width, ekf_gains,
-                           qd_ref0)
+    return SimulationSetup(sc, plant, model, n_steps, n_save, x0, inputs, width, ekf_gains)
 
 
 def _buffers(setup: SimulationSetup, inp) -> K.KernelBuffers:
@@ -244,9 +274,11 @@ def _buffers(setup: SimulationSetup, inp) -> K.KernelBuffers:
     N = setup.model.arm.n_links
     _, det_state = make_detector(JumpHoldGains(), 0.0, 1e-3, n)
     sc = setup.scenario
-    _, ekf_state = make_ekf(setup.ekf_gains, np.deg2rad(sc.noise.encoder_deg),
+    _, ekf_state = make_ekf(setup.ekf_gains, np.deg2rad(sc.estimator_assumptions
+                                                        .encoder_noise_deg),
                             sc.time.dt * sc.time.ctrl_every, n, setup.model.arm.data)
-    reset(ekf_state, setup.x0[:n], setup.qd_ref0, np.deg2rad(sc.ekf.fault_prior_deg) ** 2)
+    # covariance only: the kernel sets the EKF's state from the first readings
+    reset(ekf_state, np.zeros(n), np.zeros(n), np.deg2rad(sc.ekf.fault_prior_deg) ** 2)
     order = inp.levant_lambdas.shape[0] - 1
     z = np.zeros
     return K.KernelBuffers(
@@ -254,7 +286,7 @@ def _buffers(setup: SimulationSetup, inp) -> K.KernelBuffers:
         wk_ik=make_arm_work(N, n), x=setup.x0.copy(), u=z(n), z=z((n, 3)), zf2=z(3),
         zl=z((n, 2)), lev=z((n, order + 1)), imp_st=z(9), det_st=det_state,
         ekf_st=ekf_state, wk_ekf=make_arm_work(N, n),
-        fault_state=z(inp.faults.shape[0]), M=z((n, n)), C=z((n, n)), L=z((n, n)),
+        fault_state=z(inp.faults.shape[0]), pm=z(2 * n), fp=z(2 * n), M=z((n, n)), C=z((n, n)), L=z((n, n)),
         J=z((3, n)), vn=z((14, n)), ve=z((6, n)), v3=z((12, 3)),
         ctrl=z((6, n)), out=np.full((setup.n_save, setup.width), np.nan),
         status=np.zeros(3, dtype=np.int64), t_fail=z(1))
@@ -335,6 +367,7 @@ def to_dataset(setup: SimulationSetup, results: dict) -> xr.Dataset:
         variant_labels=json.dumps({k: sc.variants[k].label or k for k in names}),
         wall_offset=sc.environment.offset_m if sc.environment.enabled else np.nan,
         steps=setup.n_steps,
+        control_period_s=sc.time.dt * sc.time.ctrl_every,
     )
     return ds
 

@@ -22,6 +22,8 @@ SIGNALS: list[tuple[str, str, str, str]] = [
     ("fault_detected", "joint", "1", "encoder fault flag of the detector"),
     ("p1", "joint", "Pa", "chamber 1 pressure"),
     ("p2", "joint", "Pa", "chamber 2 pressure"),
+    ("p1_measured", "joint", "Pa", "chamber 1 pressure-sensor reading"),
+    ("p2_measured", "joint", "Pa", "chamber 2 pressure-sensor reading"),
     ("u", "joint", "V", "valve input"),
     ("x3", "joint", "N m", "actuator torque state A1 P1 - A2 P2"),
     ("x3d", "joint", "N m", "virtual torque command (30)"),
@@ -45,7 +47,8 @@ SIGNALS: list[tuple[str, str, str, str]] = [
 
 # index of each signal in the offset array the kernel receives
 IDX = {name: k for k, (name, *_rest) in enumerate(SIGNALS)}
-(S_Q, S_QM, S_QE, S_QME, S_QDES, S_QD, S_QDE, S_QDM, S_F1, S_F1E, S_DET, S_P1, S_P2, S_U,
+(S_Q, S_QM, S_QE, S_QME, S_QDES, S_QD, S_QDE, S_QDM, S_F1, S_F1E, S_DET, S_P1, S_P2,
+ S_P1M, S_P2M, S_U,
  S_X3, S_X3D, S_S1, S_S2, S_DH, S_LEAK, S_LEAKE, S_F, S_FM, S_FME, S_FE, S_FD, S_F2, S_F2E,
  S_FDET, S_X, S_XD, S_XREF) = range(len(SIGNALS))
 
