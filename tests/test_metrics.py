@@ -213,7 +213,9 @@ def test_window_boundaries_on_a_decimal_grid():
     )
 
 
-def test_diverged_variant_uses_finite_samples():
+def test_diverged_variant_reports_no_figures():
+    """A diverged variant keeps status, time and message; every RMS and detection figure is
+    None (an RMS over the samples before the divergence would flatter it)."""
     status = {
         "no_ftc": {"status": "ok", "message": "", "time": None},
         "ftc_paper": {"status": "diverged", "message": "p1 not finite", "time": 15.0},
@@ -235,18 +237,31 @@ def test_diverged_variant_uses_finite_samples():
     assert m["status"] == "diverged"
     assert m["message"] == "p1 not finite"
     assert m["diverged_at_s"] == 15.0
-    assert m["joint_rmse_deg"] == pytest.approx([0.2, 0.2], abs=1e-9)
-    # joint 3's fault (20 s) comes after the divergence: its onset is taken from no_ftc and
-    # the windows after it are empty
+    for key in (
+        "joint_rmse_deg",
+        "joint_rmse_after_fault_deg",
+        "joint_rmse_after_own_fault_deg",
+        "fault_estimate_rmse_deg",
+        "fault_estimate_max_error_after_onset_deg",
+        "force_rmse_N",
+        "force_fault_estimate_rmse_N",
+        "detection_time_s",
+        "false_alarms",
+        "missed_detections",
+        "false_alarms_total",
+        "missed_detections_total",
+    ):
+        assert m[key] is None, key
+    # joint 3's fault (20 s) comes after the divergence: its onset is taken from no_ftc
     assert m["fault_onsets_s"] == [10.0, 20.0]
-    assert m["joint_rmse_after_fault_deg"] == pytest.approx([0.2, 0.2], abs=1e-9)
-    assert m["joint_rmse_after_own_fault_deg"][0] == pytest.approx(0.2, abs=1e-9)
-    assert m["joint_rmse_after_own_fault_deg"][1] is None
-    assert m["fault_estimate_rmse_deg"][0] == pytest.approx(0.3, abs=1e-9)
-    assert m["fault_estimate_rmse_deg"][1] is None
-    assert m["detection_time_s"][0] == pytest.approx(0.5, abs=1e-9)
-    assert m["detection_time_s"][1] is None
-    assert out["variants"]["no_ftc"]["status"] == "ok"
+    # the variant that completed still gets its figures
+    ok = out["variants"]["no_ftc"]
+    assert ok["status"] == "ok"
+    assert ok["joint_rmse_deg"] == pytest.approx([0.0, 0.0], abs=1e-12)
+    assert ok["fault_estimate_rmse_deg"] == pytest.approx([0.0, 0.0], abs=1e-12)
+    table = summary_table(out)
+    row = next(line for line in table.splitlines() if line.startswith("ftc_paper"))
+    assert "diverged at 15 s" in row and "0.2" not in row and "0.3" not in row
 
 
 def test_detection_time_and_false_alarms():
@@ -309,8 +324,8 @@ def test_force_tracking_and_force_fault_estimation():
     # a small x-axis desired force with a big error: not the normal axis, so ignored
     ds["force_desired"].values[0, :, 0] = 1.0
     ds["force"].values[0, :, 0] = 100.0
-    # fault estimate: +0.3 N while the fault is -10 N, -0.4 N while it is -6 N, and 4 N
-    # where the true fault is zero (not counted)
+    # fault estimate: +0.3 N while the fault is -10 N, -0.4 N while it is -6 N, and a
+    # spurious 4 N where the true fault is zero (counted too)
     ff = ds["fault_force"].values[0, :, 2]
     ds["fault_force_est"].values[0, :, 2] = ff + np.select([ff == -10, ff == -6], [0.3, -0.4], 4.0)
 
@@ -321,9 +336,14 @@ def test_force_tracking_and_force_fault_estimation():
         rms_of_pieces(t, [(5.0, 9.0, 1.0), (13.5, 17.0, -0.5)]), abs=1e-9
     )
     assert m["force_fault_estimate_rmse_N"] == pytest.approx(
+        rms_of_pieces(t, [(0, 6, 4.0), (6, 12, 0.3), (12, 17, -0.4), (17, np.inf, 4.0)]),
+        abs=1e-9,
+    )
+    assert m["force_fault_estimate_max_error_N"] == pytest.approx(4.0, abs=1e-9)
+    # the extra key keeps the error while the fault is active only
+    assert m["force_fault_estimate_rmse_while_active_N"] == pytest.approx(
         rms_of_pieces(t, [(6, 12, 0.3), (12, 17, -0.4)]), abs=1e-9
     )
-    assert m["force_fault_estimate_max_error_N"] == pytest.approx(0.4, abs=1e-9)
     assert m["force_fault_onset_s"] == 6.0
     assert out["variants"]["b"]["force_rmse_N"] == pytest.approx(0.0, abs=1e-12)
     # no encoder faults in this run

@@ -7,21 +7,40 @@ dictionary that ARCHITECTURE.md fixes, plus extra keys; :func:`summary_table` pr
 Conventions (where the contract leaves room):
 
 - Windows are closed on the left: ``t >= t0`` (with a tolerance of 1e-6 sample spacings).
-- Every RMS or maximum is taken over the *finite* samples of its window, so a diverged
-  variant (NaN after the divergence) still gets numbers; a window without finite samples
-  gives ``None``.
+- A diverged variant reports no figures: every RMS, maximum error, detection time and
+  alarm count is ``None``; it keeps its ``status``, ``diverged_at_s`` and ``message`` (and
+  its label, oracle flag and fault onsets). An RMS over the samples before a divergence
+  would flatter the variant. Every RMS or maximum of a variant that completed is taken
+  over the *finite* samples of its window; a window without finite samples gives ``None``.
 - Encoder-fault onsets are found from the signal ``fault_encoder``: the first time
   ``|fault| > 0``, per variant and joint. A variant that diverged before a fault it would
   have seen (its signal stops, and another variant has an onset on that joint later than its
-  last finite sample) takes the earliest onset of the other variants, so its after-fault
-  windows are empty (``None``) rather than silently becoming "no fault".
+  last finite sample) takes the earliest onset of the other variants.
 - The force "normal axis" is the axis with the largest ``|force_desired|`` over all
   variants and times. Force tracking counts samples with ``F_d != 0`` on that axis (the
   same as ``F_d > 0`` in the project's sign convention), excluding ``[t_c, t_c + 0.5 s)``
   after each step change ``t_c`` of ``F_d`` (a jump larger than 1e-3 of ``max |F_d|``, or a
   non-zero ``F_d`` at the first sample).
 - The force-fault metrics use the same axis (or, when ``F_d`` is zero throughout, the axis
-  with the largest ``|fault_force|``) and the samples where the true fault is non-zero.
+  with the largest ``|fault_force|``). The estimate error is scored over the whole run,
+  also where the true fault is zero (a spurious estimate counts); it is ``None`` for a
+  variant whose true force fault is zero throughout.
+- Detection (flags ``fault_detected`` per joint, ``force_fault_detected`` for the force
+  sensor; raised above 0.5). A *channel* is one joint's encoder, or the force sensor (its
+  true fault is zero where every axis of ``fault_force`` is zero). A *rising edge* is a
+  raised sample whose predecessor is not raised (a raised first sample counts).
+  ``detection time`` = first rising edge at or after the channel's first onset, minus the
+  onset: a flag that is still up from a false alarm before the onset is not a detection.
+  ``false alarms`` = rising edges at samples where the channel's true fault is zero, over
+  the whole run (before the onset and after a fault ended). A *fault episode* is a maximal
+  run of samples where the channel's true fault is finite and non-zero; its duration runs
+  from its first sample to the first sample after it (or one spacing past the last
+  sample). An episode of at least 1 s is a *missed detection* unless the flag rises within
+  it, or is up at its start continuously since a rising edge inside an earlier episode of
+  the same channel (a detection that stayed latched).
+- Oracle: ``oracle`` is read from the Dataset by :func:`variant_oracle` (attribute
+  ``variant_oracle``, written by the runner from :func:`hydroftc.scenario.is_oracle`);
+  ``False`` where the Dataset does not say.
 """
 
 from __future__ import annotations
@@ -34,7 +53,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-__all__ = ["compute_metrics", "summary_table"]
+__all__ = ["compute_metrics", "summary_table", "variant_oracle"]
 
 #: Start of the tracking-error window, s (the contract's ``t >= 1 s``).
 TRACKING_START_S = 1.0
@@ -46,8 +65,31 @@ FORCE_SETTLE_S = 0.5
 FORCE_CHANGE_RTOL = 1e-3
 #: Value above which the 0/1 ``fault_detected`` flag counts as raised.
 FLAG_THRESHOLD = 0.5
+#: A fault episode at least this long that is never detected is a missed detection, s.
+MISSED_MIN_S = 1.0
 
 _DEG_UNITS = {"deg", "degree", "degrees", "°"}
+
+#: Per-variant keys that a diverged variant reports as ``None``.
+_FIGURES = (
+    "joint_rmse_deg",
+    "joint_rmse_after_fault_deg",
+    "joint_rmse_after_own_fault_deg",
+    "fault_estimate_rmse_deg",
+    "fault_estimate_max_error_after_onset_deg",
+    "force_rmse_N",
+    "force_fault_estimate_rmse_N",
+    "force_fault_estimate_max_error_N",
+    "force_fault_estimate_rmse_while_active_N",
+    "detection_time_s",
+    "false_alarms",
+    "missed_detections",
+    "force_detection_time_s",
+    "force_false_alarms",
+    "force_missed_detections",
+    "false_alarms_total",
+    "missed_detections_total",
+)
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -180,6 +222,62 @@ def _rising_edges(flag: np.ndarray) -> np.ndarray:
     return np.flatnonzero(up & ~prev)
 
 
+def _episodes(active: np.ndarray) -> list[tuple[int, int]]:
+    """Maximal runs of ``True`` in ``active`` as (first index, index after the last)."""
+    a = np.concatenate(([False], active, [False])).astype(np.int8)
+    d = np.diff(a)
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(),
+                    strict=True))
+
+
+def _channel_scores(
+    t: np.ndarray,
+    flag: np.ndarray,
+    active: np.ndarray,
+    zero: np.ndarray,
+    onset: float | None,
+    spacing: float,
+    tol: float,
+) -> tuple[float | None, int, int]:
+    """Detection time [s], false alarms, missed detections of one channel (module doc).
+
+    ``flag`` (time,) 0/1; ``active`` / ``zero``: samples where the channel's true fault is
+    finite and non-zero / finite and zero; ``onset``: the channel's first onset [s] or
+    ``None``.
+    """
+    edges = _rising_edges(flag)
+    up = np.nan_to_num(flag, nan=0.0) > FLAG_THRESHOLD
+    det = None
+    if onset is not None:
+        after = edges[t[edges] >= onset - tol]
+        det = float(t[after[0]] - onset) if after.size else None
+    false_alarms = int(np.sum(zero[edges]))
+    eps = _episodes(active)
+    missed = 0
+    for k, (a, b) in enumerate(eps):
+        end = t[b] if b < t.size else t[-1] + spacing
+        if end - t[a] < MISSED_MIN_S - tol:
+            continue
+        hit = bool(np.any((edges >= a) & (edges < b)))
+        if not hit and up[a]:  # latched since a rising edge inside an earlier episode?
+            last = int(edges[edges <= a][-1])
+            hit = any(a0 <= last < b0 for a0, b0 in eps[:k])
+        missed += 0 if hit else 1
+    return det, false_alarms, missed
+
+
+def variant_oracle(ds: xr.Dataset) -> dict[str, bool]:
+    """Per variant: does it read a plant-true quantity (an oracle, simulation only)?
+
+    The one place that reads the flag from a results Dataset (attribute ``variant_oracle``,
+    JSON ``{variant: bool}``, written by the runner from
+    :func:`hydroftc.scenario.is_oracle`); ``False`` for a variant the Dataset does not
+    mention. Figures and metrics use this helper.
+    """
+    raw = _json_attr(ds, "variant_oracle")
+    return {str(v): bool(raw.get(str(v), False)) for v in ds["variant"].values}
+
+
 # ------------------------------------------------------------------------------- public
 
 
@@ -190,7 +288,8 @@ def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
     ----------
     ds
         Results Dataset (coords ``variant``, ``time`` [s], ``joint``, ``axis``; angles in
-        rad, forces in N; attrs ``scenario``, ``dt``, ``t_end``, ``status``, ``wall_time_s``).
+        rad, forces in N; attrs ``scenario``, ``dt``, ``t_end``, ``status``, ``wall_time_s``,
+        ``variant_labels``, ``variant_oracle``).
 
     Returns
     -------
@@ -202,14 +301,18 @@ def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
         keys ``status``, ``joint_rmse_deg`` (per joint, t >= 1 s),
         ``joint_rmse_after_fault_deg`` (from the first onset over all joints + 1 s),
         ``fault_estimate_rmse_deg`` (per joint, from its onset + 1 s, whole run without),
-        ``force_rmse_N``, ``force_fault_estimate_rmse_N``; extra keys ``label``,
-        ``message``, ``diverged_at_s``, ``wall_time_s``, ``fault_onsets_s``,
-        ``joint_rmse_after_own_fault_deg``, ``fault_estimate_max_error_after_onset_deg``,
-        ``force_fault_onset_s``, ``force_fault_estimate_max_error_N`` and, when the
-        Dataset has ``fault_detected``, ``detection_time_s`` (per joint, first raised flag
-        at or after the onset minus the onset) and ``false_alarms`` (per joint, rising
-        edges before the joint's onset, or all of them for a joint without fault) with
-        ``false_alarms_total``. See the module docstring for the windows.
+        ``force_rmse_N``, ``force_fault_estimate_rmse_N`` (whole run, also where the true
+        fault is zero); extra keys ``label``, ``oracle``, ``message``, ``diverged_at_s``,
+        ``wall_time_s``, ``fault_onsets_s``, ``joint_rmse_after_own_fault_deg``,
+        ``fault_estimate_max_error_after_onset_deg``, ``force_fault_onset_s``,
+        ``force_fault_estimate_max_error_N`` (whole run),
+        ``force_fault_estimate_rmse_while_active_N`` (only where the true fault is
+        non-zero); when the Dataset has ``fault_detected``: ``detection_time_s``,
+        ``false_alarms``, ``missed_detections`` (per joint); when it has
+        ``force_fault_detected``: ``force_detection_time_s``, ``force_false_alarms``,
+        ``force_missed_detections``; and ``false_alarms_total``,
+        ``missed_detections_total`` (encoders plus force sensor). A diverged variant has
+        ``None`` for all of these figures. See the module docstring for the definitions.
     """
     t = np.asarray(ds["time"].values, dtype=float)
     spacing = float(np.median(np.diff(t))) if t.size > 1 else 1.0
@@ -222,6 +325,7 @@ def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
     status_attr = _json_attr(ds, "status")
     wall_attr = _json_attr(ds, "wall_time_s")
     labels = _json_attr(ds, "variant_labels")
+    oracle = variant_oracle(ds)
     dt = _num(ds.attrs.get("dt", spacing))
     t_end = _num(ds.attrs.get("t_end", t[-1] if t.size else 0.0))
     steps = round(t_end / dt) if dt and t_end is not None else None
@@ -240,6 +344,7 @@ def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
         else:  # no status recorded: infer from non-finite samples
             m["status"] = "diverged" if q is not None and not np.all(np.isfinite(q)) else "ok"
         m["label"] = str(labels.get(v, v))
+        m["oracle"] = oracle[v]
         m["message"] = str(st.get("message", ""))
         m["diverged_at_s"] = _num(st.get("time"))
         m["wall_time_s"] = _num(wall_attr.get(v))
@@ -269,12 +374,13 @@ def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
 
         # --- encoder-fault estimation (deg)
         fe = _get(ds, "fault_encoder_est", v, ("time", "joint"))
+        f_enc = _get(ds, "fault_encoder", v, ("time", "joint"))
         if first is None or fe is None:
             m["fault_estimate_rmse_deg"] = None
             m["fault_estimate_max_error_after_onset_deg"] = None
         else:
             fac = _deg_factor(ds["fault_encoder"])
-            ferr = (fe - _get(ds, "fault_encoder", v, ("time", "joint"))) * fac
+            ferr = (fe - f_enc) * fac
             wins = [
                 np.ones(t.shape, bool) if on[j] is None else t >= on[j] + FAULT_SETTLE_S - tol
                 for j in range(n_j)
@@ -284,25 +390,6 @@ def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
                 _maxabs(ferr[wins[j], j]) for j in range(n_j)
             ]
 
-        # --- fault detection
-        flag = _get(ds, "fault_detected", v, ("time", "joint"))
-        if flag is not None:
-            det: list[float | None] = []
-            fa: list[int] = []
-            for j in range(n_j):
-                edges = _rising_edges(flag[:, j])
-                raised = np.nan_to_num(flag[:, j], nan=0.0) > FLAG_THRESHOLD
-                if on[j] is None:
-                    det.append(None)
-                    fa.append(int(edges.size))
-                    continue
-                hit = np.flatnonzero(raised & (t >= on[j] - tol))
-                det.append(float(t[hit[0]] - on[j]) if hit.size else None)
-                fa.append(int(np.sum(t[edges] < on[j] - tol)))
-            m["detection_time_s"] = det
-            m["false_alarms"] = fa
-            m["false_alarms_total"] = int(sum(fa))
-
         # --- force tracking (N)
         m["force_rmse_N"] = None
         if f_axis is not None and "force" in ds.data_vars:
@@ -311,18 +398,70 @@ def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
             mask = _force_mask(t, fd, tol)
             m["force_rmse_N"] = _rms((f - fd)[mask])
 
-        # --- force-fault estimation (N)
+        # --- force-fault estimation (N): whole run, also where the true fault is zero
         m["force_fault_onset_s"] = None
         m["force_fault_estimate_rmse_N"] = None
         m["force_fault_estimate_max_error_N"] = None
+        m["force_fault_estimate_rmse_while_active_N"] = None
         if ff_axis is not None and "fault_force_est" in ds.data_vars:
             ff = _get(ds, "fault_force", v, ("time", "axis"))[:, ff_axis]
             ffe = _get(ds, "fault_force_est", v, ("time", "axis"))[:, ff_axis]
             active = np.isfinite(ff) & (ff != 0.0)
             m["force_fault_onset_s"] = _first_onset(t, ff)
             if np.any(active):
-                m["force_fault_estimate_rmse_N"] = _rms((ffe - ff)[active])
-                m["force_fault_estimate_max_error_N"] = _maxabs((ffe - ff)[active])
+                m["force_fault_estimate_rmse_N"] = _rms(ffe - ff)
+                m["force_fault_estimate_max_error_N"] = _maxabs(ffe - ff)
+                m["force_fault_estimate_rmse_while_active_N"] = _rms((ffe - ff)[active])
+
+        # --- fault detection: encoders, force sensor
+        totals_fa: list[int] = []
+        totals_md: list[int] = []
+        flag = _get(ds, "fault_detected", v, ("time", "joint"))
+        if flag is not None:
+            det: list[float | None] = []
+            fa: list[int] = []
+            md: list[int] = []
+            for j in range(n_j):
+                if f_enc is None:
+                    fj = np.zeros(t.shape)
+                else:
+                    fj = f_enc[:, j]
+                act = np.isfinite(fj) & (fj != 0.0)
+                zero = np.isfinite(fj) & (fj == 0.0)
+                d, a, k = _channel_scores(t, flag[:, j], act, zero, on[j], spacing, tol)
+                det.append(d)
+                fa.append(a)
+                md.append(k)
+            m["detection_time_s"] = det
+            m["false_alarms"] = fa
+            m["missed_detections"] = md
+            totals_fa += fa
+            totals_md += md
+        if "force_fault_detected" in ds.data_vars:
+            fflag = np.asarray(ds["force_fault_detected"].sel(variant=v).values, dtype=float)
+            if "fault_force" in ds.data_vars:
+                fv = _get(ds, "fault_force", v, ("time", "axis"))
+                fin = np.all(np.isfinite(fv), axis=1)
+                zero = fin & np.all(fv == 0.0, axis=1)
+                act = fin & ~zero
+            else:
+                zero = np.ones(t.shape, bool)
+                act = ~zero
+            onset = float(t[np.flatnonzero(act)[0]]) if np.any(act) else None
+            d, a, k = _channel_scores(t, fflag, act, zero, onset, spacing, tol)
+            m["force_detection_time_s"] = d
+            m["force_false_alarms"] = a
+            m["force_missed_detections"] = k
+            totals_fa.append(a)
+            totals_md.append(k)
+        if flag is not None or "force_fault_detected" in ds.data_vars:
+            m["false_alarms_total"] = int(sum(totals_fa))
+            m["missed_detections_total"] = int(sum(totals_md))
+
+        if m["status"] == "diverged":  # no figures: status, time and message only
+            for key in _FIGURES:
+                if key in m:
+                    m[key] = None
         out_variants[v] = m
 
     walls = [w for w in (_num(x) for x in wall_attr.values()) if w is not None]
@@ -346,6 +485,10 @@ def _fmt(x: float | None, spec: str = ".3g") -> str:
     return "-" if x is None else format(x, spec)
 
 
+def _fmt_count(x: int | None) -> str:
+    return "-" if x is None else str(int(x))
+
+
 def _fmt_list(xs: Sequence[float | None] | None) -> str:
     return "-" if xs is None else " / ".join(_fmt(x) for x in xs)
 
@@ -353,9 +496,13 @@ def _fmt_list(xs: Sequence[float | None] | None) -> str:
 def summary_table(metrics: Mapping[str, Any]) -> str:
     """A plain-text table of :func:`compute_metrics` output, one row per variant.
 
-    Columns: variant, status, tracking RMS per joint (t >= 1 s) [deg], tracking RMS after
+    Columns: variant (``[oracle]`` appended when it reads a plant-true quantity), status
+    (with the divergence time), tracking RMS per joint (t >= 1 s) [deg], tracking RMS after
     the first fault [deg], fault-estimate RMS per joint [deg], force RMS [N], force-fault
-    estimate RMS [N], wall time [s]. ``-`` marks a metric that does not apply.
+    estimate RMS [N], detection time per joint [s], force detection time [s], false alarms
+    and missed detections (totals over encoders and force sensor), wall time [s]. ``-``
+    marks a metric that does not apply, or every figure of a diverged variant. A footnote
+    explains ``[oracle]`` when a row has it.
     """
     joints = metrics.get("joints") or []
     jl = f" ({'/'.join(joints)})" if joints else ""
@@ -367,19 +514,32 @@ def summary_table(metrics: Mapping[str, Any]) -> str:
         "fault est RMS [deg]",
         "force RMS [N]",
         "F-fault est RMS [N]",
+        "detect [s]",
+        "F detect [s]",
+        "false alarms",
+        "missed",
         "wall [s]",
     ]
     rows = [header]
+    any_oracle = False
     for name, m in metrics.get("variants", {}).items():
+        status = str(m.get("status", ""))
+        if status == "diverged" and m.get("diverged_at_s") is not None:
+            status += f" at {_fmt(m.get('diverged_at_s'))} s"
+        any_oracle |= bool(m.get("oracle"))
         rows.append(
             [
-                str(name),
-                str(m.get("status", "")),
+                str(name) + (" [oracle]" if m.get("oracle") else ""),
+                status,
                 _fmt_list(m.get("joint_rmse_deg")),
                 _fmt_list(m.get("joint_rmse_after_fault_deg")),
                 _fmt_list(m.get("fault_estimate_rmse_deg")),
                 _fmt(m.get("force_rmse_N")),
                 _fmt(m.get("force_fault_estimate_rmse_N")),
+                _fmt_list(m.get("detection_time_s")),
+                _fmt(m.get("force_detection_time_s")),
+                _fmt_count(m.get("false_alarms_total")),
+                _fmt_count(m.get("missed_detections_total")),
                 _fmt(m.get("wall_time_s"), ".2f"),
             ]
         )
@@ -393,4 +553,9 @@ def summary_table(metrics: Mapping[str, Any]) -> str:
         lines.append("  ".join(cell.ljust(w) for cell, w in zip(r, widths, strict=True)).rstrip())
         if i == 0:
             lines.append("  ".join("-" * w for w in widths))
+    if any_oracle:
+        lines.append(
+            "[oracle]: reads the plant's true state (the paper's ESO with model_state "
+            '"true"): possible only in simulation'
+        )
     return "\n".join(lines)
