@@ -284,6 +284,110 @@ def test_detection_time_and_false_alarms():
     assert m["b"]["false_alarms"] == [0, 2]
 
 
+def detector_ds(variants=("a",), *, t_end=4.0):
+    """dt = 1 ms, 2 joints, zero signals, encoder and force flags; sample k is t = k ms."""
+    ds = make_ds(variants, dt=1e-3, t_end=t_end, detector=True)
+    ds["force_fault_detected"] = (
+        ("variant", "time"),
+        np.zeros((len(variants), ds.sizes["time"])),
+        {"units": "1", "long_name": "force fault detected"},
+    )
+    return ds
+
+
+def test_detection_time_is_the_first_rising_edge_after_the_onset():
+    ds = detector_ds(("a", "b"))
+    f = ds["fault_encoder"].values
+    flag = ds["fault_detected"].values
+    f[:, 1000:, :] = 2.0 * DEG  # both joints: step fault from t = 1 s to the end
+    flag[0, 1012:, 0] = 1.0  # a, joint 2: the flag rises 12 ms after the onset
+    flag[0, 500:1500, 1] = 1.0  # a, joint 3: up from a false alarm at 0.5 s through the
+    flag[0, 1800:, 1] = 1.0  # onset, down at 1.5 s, up again at 1.8 s: detected at 0.8 s
+    flag[1, 500:, 0] = 1.0  # b, joint 2: up from 0.5 s to the end: never a detection
+    m = compute_metrics(ds)["variants"]
+    assert m["a"]["detection_time_s"] == pytest.approx([0.012, 0.8], abs=1e-9)
+    assert m["a"]["false_alarms"] == [0, 1]
+    assert m["a"]["missed_detections"] == [0, 0]
+    assert m["b"]["detection_time_s"] == [None, None]
+    assert m["b"]["false_alarms"] == [1, 0]
+    assert m["b"]["missed_detections"] == [1, 1]  # the 3 s faults were never detected
+
+
+def test_false_alarms_over_the_whole_run_encoders_and_force_sensor():
+    ds = detector_ds()
+    t = ds["time"].values
+    f = ds["fault_encoder"].values
+    flag = ds["fault_detected"].values
+    f[0, 1000:2000, 0] = 1.0 * DEG  # joint 2: a fault from 1 s that ends at 2 s
+    flag[0, 1100:2100, 0] = 1.0  # detected at 1.1 s, released at 2.1 s
+    flag[0, 2500:2600, 0] = 1.0  # a rise after the fault ended: a false alarm
+    flag[0, 3000:3001, 1] = 1.0  # joint 3 has no fault: a one-sample alarm counts
+    ds["force_fault_detected"].values[0, (t >= 0.2) & (t < 0.3)] = 1.0  # no force fault
+    ds["force_fault_detected"].values[0, t >= 3.5] = 1.0
+    m = compute_metrics(ds)["variants"]["a"]
+    assert m["detection_time_s"] == pytest.approx([0.1, None], abs=1e-9)
+    assert m["false_alarms"] == [1, 1]
+    assert m["force_false_alarms"] == 2
+    assert m["force_detection_time_s"] is None
+    assert m["false_alarms_total"] == 4
+    assert m["missed_detections_total"] == 0
+
+
+def test_force_sensor_detection_and_false_alarm_after_the_fault():
+    ds = detector_ds()
+    t = ds["time"].values
+    ds["fault_force"].values[0, 1000:3000, 2] = -5.0  # 2 s force fault along z
+    ff = ds["force_fault_detected"].values[0]
+    ff[(t >= 1.05) & (t < 3.0)] = 1.0  # detected 50 ms after the onset
+    ff[t >= 3.2] = 1.0  # raised again after the fault ended
+    m = compute_metrics(ds)["variants"]["a"]
+    assert m["force_detection_time_s"] == pytest.approx(0.05, abs=1e-9)
+    assert m["force_false_alarms"] == 1
+    assert m["force_missed_detections"] == 0
+
+
+def test_missed_detection_needs_a_fault_of_at_least_one_second():
+    ds = detector_ds(("a", "b", "c"))
+    f = ds["fault_encoder"].values
+    f[:, 1000:3000, 0] = 1.0 * DEG  # joint 2: a 2 s fault
+    f[:, 1000:1500, 1] = 1.0 * DEG  # joint 3: a 0.5 s fault
+    ds["fault_force"].values[:, 500:2500, 2] = 3.0  # a 2 s force fault
+    # a: nothing flagged -> the 2 s faults are missed, the 0.5 s one is not counted
+    # b: flags rise during each fault -> nothing missed
+    ds["fault_detected"].values[1, 1200:1300, :] = 1.0
+    ds["force_fault_detected"].values[1, 600:700] = 1.0
+    # c: flags up from before the onset to the end (false alarms, not detections)
+    ds["fault_detected"].values[2, 100:, :] = 1.0
+    ds["force_fault_detected"].values[2, 100:] = 1.0
+    m = compute_metrics(ds)["variants"]
+    assert m["a"]["missed_detections"] == [1, 0]
+    assert m["a"]["force_missed_detections"] == 1
+    assert m["a"]["missed_detections_total"] == 2
+    assert m["b"]["missed_detections"] == [0, 0]
+    assert m["b"]["force_missed_detections"] == 0
+    assert m["b"]["detection_time_s"] == pytest.approx([0.2, 0.2], abs=1e-9)
+    assert m["b"]["force_detection_time_s"] == pytest.approx(0.1, abs=1e-9)
+    assert m["c"]["missed_detections"] == [1, 0]
+    assert m["c"]["force_missed_detections"] == 1
+    assert m["c"]["false_alarms"] == [1, 1]
+    assert m["c"]["force_false_alarms"] == 1
+
+
+def test_missed_detection_of_an_intermittent_fault():
+    """Episodes: 1-2 s and 2.5-3.5 s. A flag that rose in the first and stays up through the
+    second detects both; a flag that rises only in the first misses the second."""
+    ds = detector_ds(("latched", "released"))
+    f = ds["fault_encoder"].values
+    f[:, 1000:2000, 0] = 1.0 * DEG
+    f[:, 2500:3500, 0] = 1.0 * DEG
+    ds["fault_detected"].values[0, 1100:, 0] = 1.0
+    ds["fault_detected"].values[1, 1100:2000, 0] = 1.0
+    m = compute_metrics(ds)["variants"]
+    assert m["latched"]["missed_detections"] == [0, 0]
+    assert m["latched"]["false_alarms"] == [0, 0]
+    assert m["released"]["missed_detections"] == [1, 0]
+
+
 # --------------------------------------------------------------------------- force metrics
 
 
@@ -460,3 +564,93 @@ def test_wall_is_recovered_from_contact():
     assert wall_offset(ds) == pytest.approx(0.4, abs=1e-9)
     ds.attrs["wall_offset"] = 0.35
     assert wall_offset(ds) == 0.35
+
+
+# --------------------------------------------------------------------------------- oracle
+
+
+def _dataset_without_running(sc):
+    """The runner's Dataset for ``sc`` with empty (NaN) signals: no kernel is run."""
+    from hydroftc.simulate.runner import build_setup, to_dataset
+
+    setup = build_setup(sc, t_end=0.01)
+    empty = {"out": np.full((1, setup.width), np.nan), "rows": 0, "status": "ok",
+             "message": "completed", "time": None, "wall_time_s": 0.0}
+    return setup, to_dataset(setup, {k: dict(empty) for k in setup.inputs})
+
+
+def test_is_oracle_rule():
+    from hydroftc.scenario import Observer, Variant, is_oracle
+
+    true_ob, meas_ob = Observer(model_state="true"), Observer()
+    assert Observer().model_state == "measured"  # the default reads no true state
+    assert is_oracle(Variant(estimator="paper_eso"), true_ob)
+    assert is_oracle(Variant(estimator="paper_eso", feedback="estimated"), true_ob)
+    assert is_oracle(Variant(estimator="paper_eso", model_state="true"), meas_ob)
+    assert not is_oracle(Variant(estimator="paper_eso"), meas_ob)
+    assert not is_oracle(Variant(estimator="paper_eso", model_state="estimated"), true_ob)
+    assert not is_oracle(Variant(estimator="paper_eso", model_state="measured"), true_ob)
+    # the other estimators do not evaluate the ESO's encoder part: model_state reads nothing
+    for est in ("jump_hold", "gravity_ekf", "passthrough"):
+        assert not is_oracle(Variant(estimator=est, model_state="true"), true_ob), est
+
+
+def test_paper_eso_at_the_true_state_is_labelled_oracle_everywhere():
+    from hydroftc.scenario import load_scenario
+
+    sc = load_scenario("case1").replace(variants={
+        "mine": {"estimator": "paper_eso", "feedback": "estimated", "model_state": "true"},
+        "ours": {"estimator": "jump_hold", "feedback": "estimated", "model_state": "true"},
+    }, **{"observer.model_state": "measured"})
+    _, ds = _dataset_without_running(sc)
+    assert json.loads(ds.attrs["variant_oracle"]) == {"mine": True, "ours": False}
+    out = compute_metrics(ds)
+    assert out["variants"]["mine"]["oracle"] is True
+    assert out["variants"]["ours"]["oracle"] is False
+    json.dumps(out, allow_nan=False)
+    table = summary_table(out)
+    rows = {line.split()[0]: line for line in table.splitlines()[3:5]}
+    assert "[oracle]" in rows["mine"] and "[oracle]" not in rows["ours"]
+    assert "[oracle]: reads the plant's true state" in table
+
+
+def test_scenario_without_model_state_is_not_an_oracle():
+    from hydroftc.estimation.eso import MODEL_STATES
+    from hydroftc.scenario import is_oracle, load_scenario, parse_scenario
+    from hydroftc.simulate import kernel as K
+
+    data = load_scenario("case1").model_dump(by_alias=True)
+    del data["observer"]["model_state"]  # a user's scenario that does not choose
+    data["variants"] = {"mine": {"estimator": "paper_eso", "feedback": "estimated"}}
+    sc = parse_scenario(data)
+    assert not is_oracle(sc.variants["mine"], sc.observer)
+    setup, ds = _dataset_without_running(sc)
+    assert setup.inputs["mine"].config[K.C_MODEL_STATE] == MODEL_STATES["measured"]
+    assert json.loads(ds.attrs["variant_oracle"]) == {"mine": False}
+    out = compute_metrics(ds)
+    assert out["variants"]["mine"]["oracle"] is False
+    assert "[oracle]" not in summary_table(out)
+
+
+def test_bundled_paper_variants_keep_the_true_state():
+    """case1 / case2 reproduce the paper: its ESO at the true state, explicitly, so oracle."""
+    from hydroftc.scenario import is_oracle, load_scenario, resolved_model_state
+
+    for name in ("case1", "case2"):
+        sc = load_scenario(name)
+        for v in ("no_ftc", "ftc_paper"):
+            assert resolved_model_state(sc.variants[v], sc.observer) == "true", (name, v)
+            assert is_oracle(sc.variants[v], sc.observer), (name, v)
+        assert not is_oracle(sc.variants["ftc_best"], sc.observer), name
+
+
+def test_figure_titles_mark_oracle_variants():
+    from hydroftc.plots import fig_encoder_faults, fig_tracking
+
+    ds = make_ds(("no_ftc", "ftc_paper", "ftc_best"))
+    fill_case1(ds)
+    ds.attrs["variant_oracle"] = json.dumps({"no_ftc": False, "ftc_paper": True, "ftc_best": False})
+    assert "FTC PAPER [oracle]" in fig_tracking(ds, "ftc_paper").get_suptitle()
+    assert "[oracle]" not in fig_tracking(ds, "ftc_best").get_suptitle()
+    titles = [ax.get_title() for ax in fig_encoder_faults(ds).axes]
+    assert "FTC PAPER [oracle]" in titles and "FTC BEST" in titles

@@ -31,6 +31,8 @@ import xarray as xr
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from .analysis.metrics import variant_oracle
+
 __all__ = [
     "DPI",
     "MAX_POINTS",
@@ -100,8 +102,9 @@ def _diverged_at(ds: xr.Dataset, variant: str) -> float | None:
 
 
 def _title(ds: xr.Dataset, variant: str) -> str:
-    """Variant label, with ``(diverged at ... s)`` when it diverged."""
-    label = _labels(ds)[variant]
+    """Variant label, with ``[oracle]`` when it reads a plant-true quantity and
+    ``(diverged at ... s)`` when it diverged."""
+    label = _labels(ds)[variant] + (" [oracle]" if variant_oracle(ds)[variant] else "")
     td = _diverged_at(ds, variant)
     if td is None:
         return label

@@ -16,7 +16,8 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-__all__ = ["Scenario", "ScenarioError", "check", "list_scenarios", "load_scenario"]
+__all__ = ["Scenario", "ScenarioError", "check", "is_oracle", "list_scenarios",
+           "load_scenario", "resolved_model_state"]
 
 Pos = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
@@ -161,7 +162,9 @@ class Observer(_Model):
     eta_f1: Pos = 4.0
     eta_f2: Pos = 200.0
     eta_f3: NonNeg = 0.0  # 0: (13) without the sign term of (38)
-    model_state: Literal["true", "measured", "estimated"] = "true"
+    # state at which the paper ESO's model terms are evaluated; "true" (what (13) writes)
+    # reads the plant's true x1, x2, only possible in simulation: an oracle (is_oracle)
+    model_state: Literal["true", "measured", "estimated"] = "measured"
     alpha3: Pos = 1.0
     sigma2: Pos = 0.01
     levant_lipschitz: Pos = 20.0
@@ -211,7 +214,30 @@ class Variant(_Model):
     label: str = ""
     estimator: Literal["paper_eso", "jump_hold", "gravity_ekf", "passthrough"] = "paper_eso"
     feedback: Literal["measured", "estimated"] = "measured"
-    model_state: Literal["true", "measured", "estimated"] | None = None
+    model_state: Literal["true", "measured", "estimated"] | None = None  # None: observer's
+
+
+def resolved_model_state(variant: Variant, observer: Observer) -> str:
+    """The ESO model state a variant runs with: its own, else the observer's."""
+    return variant.model_state or observer.model_state
+
+
+def is_oracle(variant: Variant, observer: Observer) -> bool:
+    """Does the variant read a plant-true quantity (possible only in simulation)?
+
+    The one rule, used by the runner (Dataset attribute ``variant_oracle``), and through it
+    by the metrics, the summary table and the figure titles. True exactly when the
+    estimator is ``paper_eso`` and the ESO's model terms are evaluated at the true state
+    (``model_state`` ``"true"``, the variant's or else the observer's): that ESO's
+    estimates (state, encoder fault and, through its angle estimate, the force fault)
+    then carry the plant's true x1, x2, whether they feed the loop (``feedback =
+    "estimated"``) or are only reported and flagged (``"measured"``). With ``jump_hold``,
+    ``gravity_ekf`` or ``passthrough`` the ESO's encoder part is not evaluated (its
+    acceleration input is held at zero) and its force part uses the selected estimator's
+    angle estimate (the held ESO's own with ``passthrough``), so ``model_state`` reads
+    nothing true and such a variant is not an oracle.
+    """
+    return variant.estimator == "paper_eso" and resolved_model_state(variant, observer) == "true"
 
 
 class Scenario(_Model):

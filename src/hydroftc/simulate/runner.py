@@ -4,7 +4,8 @@
 
 `scenario` is a `Scenario`, a bundled name or a TOML path. The Dataset has dims
 ``(variant, time, joint | axis)``, every signal of `signals.SIGNALS` with units, and the
-run status per variant in ``ds.attrs["status"]`` (JSON). A run that diverges stops where
+run status per variant in ``ds.attrs["status"]`` (JSON), and ``ds.attrs["variant_oracle"]``
+(JSON ``{variant: bool}``: reads a plant-true quantity, `scenario.is_oracle`). A run that diverges stops where
 it diverged; its remaining samples are NaN and its status says when and which state.
 """
 
@@ -38,7 +39,7 @@ from ..model.environment import Wall
 from ..model.hydraulics import actuator_table
 from ..model.library import RobotModel, get_model
 from ..model.plant import make_plant_work, state_slices
-from ..scenario import Scenario, ScenarioError, load_scenario
+from ..scenario import Scenario, ScenarioError, is_oracle, load_scenario, resolved_model_state
 from . import kernel as K
 from . import signals as S
 
@@ -210,7 +211,7 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
         cfg[K.C_CTRL_EVERY] = t.ctrl_every
         cfg[K.C_SAVE_EVERY] = t.save_every
         cfg[K.C_MODE] = K.MODE_JOINT if sc.trajectory.mode == "joint" else K.MODE_TASK
-        cfg[K.C_MODEL_STATE] = MODEL_STATES[v.model_state or ob.model_state]
+        cfg[K.C_MODEL_STATE] = MODEL_STATES[resolved_model_state(v, ob)]
         cfg[K.C_RQ] = cfg[K.C_RQD] = cfg[K.C_RF] = fbk
         cfg[K.C_X3D] = X3D_DOT_METHODS[c.x3d_dot]
         cfg[K.C_SEED] = sc.noise.seed
@@ -333,6 +334,8 @@ def to_dataset(setup: SimulationSetup, results: dict) -> xr.Dataset:
                            for k, r in results.items()}),
         wall_time_s=json.dumps({k: r["wall_time_s"] for k, r in results.items()}),
         variant_labels=json.dumps({k: sc.variants[k].label or k for k in names}),
+        # read it with hydroftc.analysis.metrics.variant_oracle
+        variant_oracle=json.dumps({k: is_oracle(sc.variants[k], sc.observer) for k in names}),
         wall_offset=sc.environment.offset_m if sc.environment.enabled else np.nan,
         steps=setup.n_steps,
     )
