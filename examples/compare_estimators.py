@@ -113,7 +113,8 @@ def main():
         det = m.get("detection_time_s")
         det_s = "-" if not det or all(v is None for v in det) else _fmt(
             [v for v in det if v is not None])
-        print(f"| {c} | {e} | {_fmt(track)} | {_fmt(m.get('fault_estimate_rmse_deg'))} | "
+        name = e + (" [oracle]" if m.get("oracle") else "")  # reads the plant's true state
+        print(f"| {c} | {name} | {_fmt(track)} | {_fmt(m.get('fault_estimate_rmse_deg'))} | "
               f"{_fmt(m.get('force_rmse_N'))} | {_fmt(m.get('force_fault_estimate_rmse_N'))} "
               f"| {det_s} | {m.get('false_alarms_total', '-')} | {', '.join(fails) or 'none'} |")
 
