@@ -4,9 +4,10 @@
 
 `scenario` is a `Scenario`, a bundled name or a TOML path. The Dataset has dims
 ``(variant, time, joint | axis)``, every signal of `signals.SIGNALS` with units, and the
-run status per variant in ``ds.attrs["status"]`` (JSON), and ``ds.attrs["variant_oracle"]``
-(JSON ``{variant: bool}``: reads a plant-true quantity, `scenario.is_oracle`). A run that diverges stops where
+run status per variant in ``ds.attrs["status"]`` (JSON). A run that diverges stops where
 it diverged; its remaining samples are NaN and its status says when and which state.
+``ds.attrs["variant_oracle"]`` (JSON ``{variant: bool}``, `scenario.is_oracle`) says which
+variants read a plant-true quantity.
 """
 
 from __future__ import annotations
