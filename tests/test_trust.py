@@ -172,9 +172,9 @@ def test_cavitation_floor_holds_exactly():
     """Valve closed, joint driven at 5 rad/s: chamber 1 expands and its pressure falls to
     the cavitation floor p_min within ~2 ms; RK4 would step below it, the plant step
     never returns a pressure below p_min (and holds it there)."""
+    from hydroftc.model.environment import Wall
     from hydroftc.model.hydraulics import H_PMIN, actuator_table
     from hydroftc.model.plant import make_plant_work, nb_rk4_step
-    from hydroftc.model.environment import Wall
 
     model = paper_3dof()
     n = model.arm.n
