@@ -633,15 +633,17 @@ def test_scenario_without_model_state_is_not_an_oracle():
 
 
 def test_bundled_paper_variants_keep_the_true_state():
-    """case1 / case2 reproduce the paper: its ESO at the true state, explicitly, so oracle."""
+    """case1 / case2 reproduce the paper: its ESO at the true state, explicitly, so oracle;
+    the no-FTC baseline runs no estimator (measured signals only), so it is no oracle."""
     from hydroftc.scenario import is_oracle, load_scenario, resolved_model_state
 
     for name in ("case1", "case2"):
         sc = load_scenario(name)
-        for v in ("no_ftc", "ftc_paper"):
-            assert resolved_model_state(sc.variants[v], sc.observer) == "true", (name, v)
-            assert is_oracle(sc.variants[v], sc.observer), (name, v)
-        assert not is_oracle(sc.variants["ftc_best"], sc.observer), name
+        assert resolved_model_state(sc.variants["ftc_paper"], sc.observer) == "true", name
+        assert is_oracle(sc.variants["ftc_paper"], sc.observer), name
+        assert sc.variants["no_ftc"].estimator == "passthrough", name
+        for v in ("no_ftc", "ftc_best"):
+            assert not is_oracle(sc.variants[v], sc.observer), (name, v)
 
 
 def test_figure_titles_mark_oracle_variants():

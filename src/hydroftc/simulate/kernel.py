@@ -76,7 +76,8 @@ N_SETTINGS = 8
 # estimators
 EST_PAPER, EST_JUMP_HOLD, EST_EKF, EST_PASS = range(4)
 # "passthrough": the estimates are the measurements (encoder reading, its Levant derivative,
-# zero fault); with feedback "estimated" it must reproduce feedback "measured" exactly,
+# zero encoder and force faults: no observer runs); with feedback "estimated" it must
+# reproduce feedback "measured" exactly,
 # which tests that the reconfiguration switch is the only difference between variants.
 ESTIMATORS = {"paper_eso": EST_PAPER, "jump_hold": EST_JUMP_HOLD, "gravity_ekf": EST_EKF,
               "passthrough": EST_PASS}
@@ -418,7 +419,7 @@ def run_kernel(inp, buf, step0, step1, row0):
                     buf.ekf_st.x[2 * n + j] = 0.0
                     q_ref[j] = y[j]  # IK starts from the encoder readings
                 for k in range(3):
-                    buf.zf2[k] = fm[k]
+                    buf.zf2[k] = 0.0 if cfg[C_ESTIMATOR] == EST_PASS else fm[k]
             for j in range(n):
                 nb_levant_step(buf.lev[j], y[j], h, st[R_LEVANT_L], inp.levant_lambdas)
                 qd_m[j] = buf.lev[j, 1]
@@ -455,7 +456,8 @@ def run_kernel(inp, buf, step0, step1, row0):
                 else:
                     q_e[j] = buf.z[j, 0]
             _model_force(inp, buf, q_e, fmodel)
-            nb_eso_step(inp.eso, buf.z, buf.zf2, y, acc, fm, fmodel)
+            if cfg[C_ESTIMATOR] != EST_PASS:
+                nb_eso_step(inp.eso, buf.z, buf.zf2, y, acc, fm, fmodel)
             # ---- the project's jump-hold observer (estimation/detector.py) ---------
             if ours:
                 for j in range(n):
