@@ -1,0 +1,386 @@
+"""The flat-array engine: generic physics == the model modules, generated == generic.
+
+Tolerance: 1e-12 relative to the size of each compared quantity (pinocchio-style cross-checks
+of one algorithm against another). The generated modules go to a temporary cache folder.
+"""
+
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import random_arm, random_inertia
+from hydroftc.engine import codegen, physics
+from hydroftc.engine.layout import (
+    P_HYD,
+    P_LINK,
+    P_WALL,
+    W_FLAG,
+    W_TAU_DIST,
+    make_work,
+    pack_params,
+    structure_key,
+    work_block,
+    work_views,
+)
+from hydroftc.model.arm import L_MASS, L_WIDTH, SerialArm
+from hydroftc.model.environment import E_OFFSET, E_ON, Wall, nb_contact_force
+from hydroftc.model.hydraulics import (
+    H_CLEAK,
+    N_H,
+    ActuatorSpec,
+    actuator_table,
+    nb_chamber_rates,
+    nb_geometry,
+    nb_torque,
+    nb_valve_x3_rate,
+    nb_x3_terms,
+)
+from hydroftc.model.library import paper_3dof, paper_rotary
+
+RTOL = 1e-12
+
+
+def close(a, b, rtol=RTOL):
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    scale = max(np.max(np.abs(b)), 1e-300)
+    assert np.max(np.abs(a - b)) <= rtol * scale, (np.max(np.abs(a - b)), scale)
+
+
+def close_state(a, b, n, rtol=RTOL):
+    """State vectors: each group (q, qd, P1, P2) relative to its own size."""
+    for g in range(4):
+        close(a[g * n:(g + 1) * n], b[g * n:(g + 1) * n], rtol)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _cache(tmp_path_factory):
+    old = os.environ.get("HYDROFTC_CACHE")
+    os.environ["HYDROFTC_CACHE"] = str(tmp_path_factory.mktemp("hydroftc_cache"))
+    yield
+    if old is None:
+        os.environ.pop("HYDROFTC_CACHE")
+    else:
+        os.environ["HYDROFTC_CACHE"] = old
+
+
+def cylinder(phi=1.0):
+    return ActuatorSpec(kind="cylinder", area_1=1.5e-3, area_2=1.0e-3, dead_volume_1=1e-4,
+                        dead_volume_2=3.5e-4, leakage=3e-12, valve_gain=1.2e-3,
+                        discharge_coeff=0.62, area_gradient=0.024, oil_density=800.0,
+                        bulk_modulus=1.4e9, supply_pressure=160e5, tank_pressure=2e5, u_max=1.0,
+                        q_min=-1.0, q_max=1.0, r1=0.3, r2=0.1, phi=phi)
+
+
+def contact_wall(offset=0.0):
+    return Wall(normal=(0.0, 0.0, 1.0), offset=offset, stiffness=2e4, damping=80.0,
+                friction=0.3, v_eps=1e-3, enabled=True)
+
+
+def case(name):
+    """(arm, actuator table, wall array, joint ranges) of the named test structure."""
+    rng = np.random.default_rng(7)
+    if name == "paper":
+        m = paper_3dof()
+        return m.arm, actuator_table(list(m.actuators)), Wall(enabled=False).array()
+    if name == "paper_wall":
+        m = paper_3dof()
+        return m.arm, actuator_table(list(m.actuators)), contact_wall().array()
+    if name == "planar6":
+        arm = _planar(rng, 6)
+        return arm, actuator_table([paper_rotary(2e-4)] * 6), Wall(enabled=False).array()
+    if name == "spatial6_cyl":
+        arm = random_arm(rng, 6)
+        acts = [paper_rotary(2e-4), cylinder(0.9), paper_rotary(1.2e-4), cylinder(1.2),
+                paper_rotary(1e-4), paper_rotary(1e-4)]
+        return arm, actuator_table(acts), contact_wall().array()
+    if name == "locked_mid":
+        arm = random_arm(rng, 4).lock({0: 0.4, 2: -0.7})  # base fold and a locked link inside
+        acts = [cylinder(1.0), paper_rotary(1e-4)]
+        return arm, actuator_table(acts), contact_wall().array()
+    raise KeyError(name)
+
+
+def _planar(rng, n):
+    return SerialArm.from_dh(a=rng.uniform(0.1, 0.5, n), alpha=np.zeros(n), d=np.zeros(n),
+                             theta_offset=np.zeros(n), mass=rng.uniform(0.5, 5.0, n),
+                             com=np.column_stack([rng.uniform(-0.2, 0.0, n), np.zeros(n),
+                                                  np.zeros(n)]),
+                             inertia=np.stack([random_inertia(rng) for _ in range(n)]),
+                             gravity=(0.0, -9.81, 0.0), damping=rng.uniform(0.0, 2.0, n))
+
+
+def random_state(rng, hyd):
+    n = hyd.shape[0]
+    q = rng.uniform(hyd[:, 22] + 0.1, hyd[:, 23] - 0.1)  # H_QMIN, H_QMAX
+    qd = rng.uniform(-1.5, 1.5, n)
+    p1 = rng.uniform(hyd[:, 12], hyd[:, 11])  # between P_t and P_s
+    p2 = rng.uniform(hyd[:, 12], hyd[:, 11])
+    u = rng.uniform(-1.5, 1.5, n)  # beyond u_max sometimes: saturation
+    return np.concatenate([q, qd, p1, p2]), u
+
+
+def reference_rhs(arm, hyd, env, x, u, tau_dist):
+    """The plant right-hand side assembled from the model modules (arm, hydraulics, wall)."""
+    n = arm.n
+    q, qd, p1, p2 = x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
+    M = arm.mass_matrix(q)
+    h = arm.inverse_dynamics(q, qd, np.zeros(n))
+    J = arm.jacobian(q)
+    X = arm.fk(q)
+    V = J @ qd
+    F = np.zeros(3)
+    nb_contact_force(env, X, V, F)
+    dx = np.zeros(4 * n)
+    tau = np.zeros(n)
+    for i in range(n):
+        tau[i] = nb_torque(hyd, i, q[i], p1[i], p2[i])
+        dx[2 * n + i], dx[3 * n + i] = nb_chamber_rates(hyd, i, q[i], qd[i], u[i], p1[i], p2[i])
+    dx[:n] = qd
+    dx[n:2 * n] = np.linalg.solve(M, tau + J.T @ F - h - arm.joint_damping() * qd - tau_dist)
+    return dx, X, V, F
+
+
+def reference_rk4(arm, hyd, env, x, u, tau_dist, dt):
+    k1 = reference_rhs(arm, hyd, env, x, u, tau_dist)[0]
+    k2 = reference_rhs(arm, hyd, env, x + 0.5 * dt * k1, u, tau_dist)[0]
+    k3 = reference_rhs(arm, hyd, env, x + 0.5 * dt * k2, u, tau_dist)[0]
+    k4 = reference_rhs(arm, hyd, env, x + dt * k3, u, tau_dist)[0]
+    return x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+# ---- generic physics == model modules ------------------------------------------------------
+@pytest.mark.parametrize("n", [2, 3, 6])
+def test_generic_rigid_body_matches_model_arm(rng, n):
+    for arm in (random_arm(rng, n), random_arm(rng, n + 2).lock({0: 0.3, n: -0.5})):
+        hyd = actuator_table([paper_rotary(2e-4)] * n)
+        p = pack_params(arm, hyd, Wall(enabled=False).array())
+        w = make_work(p)
+        v = work_views(p, w)
+        for _ in range(3):
+            q, qd, vv, a = (rng.uniform(-2, 2, n) for _ in range(4))
+            physics.kinematics(p, w, q)
+            physics.fk(p, w)
+            physics.jacobian(p, w)
+            physics.mass_matrix(p, w)
+            physics.bias(p, w, qd)
+            close(v["X"], arm.fk(q))
+            close(v["J"], arm.jacobian(q))
+            close(v["M"], arm.mass_matrix(q))
+            close(v["H"], arm.inverse_dynamics(q, qd, np.zeros(n)))
+            G = np.zeros(n)
+            physics.gravity(p, w, G)
+            close(G, arm.gravity_torque(q))
+            out = np.zeros(n)
+            physics.passivity_torque(p, w, qd, vv, a, out)
+            ref = arm.mass_matrix(q) @ a + arm.coriolis(q, qd) @ vv + arm.gravity_torque(q)
+            close(out, ref)
+            tau = np.zeros(n)
+            physics.rnea(p, w, qd, a, True, tau)
+            close(tau, arm.inverse_dynamics(q, qd, a))
+            # LDL^T solve
+            b = rng.normal(size=n)
+            sol = np.zeros(n)
+            physics.ldl_factor(p, w)
+            physics.ldl_solve(p, w, b, sol)
+            close(sol, np.linalg.solve(arm.mass_matrix(q), b))
+            assert w[int(p[W_FLAG])] == 0.0
+
+
+def test_ldl_flags_a_matrix_that_is_not_positive_definite():
+    arm, hyd, env = case("paper")
+    p = pack_params(arm, hyd, env)
+    w = make_work(p)
+    work_views(p, w)["M"][:] = [[1.0, 2.0], [2.0, 1.0]]
+    physics.ldl_factor(p, w)
+    assert w[int(p[W_FLAG])] == 1.0
+
+
+def test_generic_hydraulics_match_model_hydraulics(rng):
+    arm, hyd, env = case("spatial6_cyl")
+    p = pack_params(arm, hyd, env)
+    for _ in range(20):
+        x, u = random_state(rng, hyd)
+        n = hyd.shape[0]
+        for i in range(n):
+            q, qd, p1, p2 = x[i], x[n + i], x[2 * n + i], x[3 * n + i]
+            close(physics.geometry(p, i, q), nb_geometry(hyd, i, q))
+            close(physics.chamber_rates(p, i, q, qd, u[i], p1, p2),
+                  nb_chamber_rates(hyd, i, q, qd, u[i], p1, p2))
+            close(physics.actuator_torque(p, i, q, p1, p2), nb_torque(hyd, i, q, p1, p2))
+            for d in (1.0, 0.0, -1.0):
+                close(physics.x3_terms(p, i, q, qd, p1, p2, d),
+                      nb_x3_terms(hyd, i, q, qd, p1, p2, d))
+            close(physics.valve_x3_rate(p, i, q, u[i], p1, p2),
+                  nb_valve_x3_rate(hyd, i, q, u[i], p1, p2))
+    # pressure limits: at p_min with falling rate the rate is 0 (same as the model)
+    i = 0
+    rates = physics.chamber_rates(p, i, 0.1, 0.0, -1.0, 0.0, hyd[i, 11])
+    close(rates, nb_chamber_rates(hyd, i, 0.1, 0.0, -1.0, 0.0, hyd[i, 11]))
+
+
+@pytest.mark.parametrize("name", ["paper", "paper_wall", "spatial6_cyl", "locked_mid"])
+def test_generic_plant_matches_model_plant(rng, name):
+    arm, hyd, env = case(name)
+    n = arm.n
+    p = pack_params(arm, hyd, env)
+    w = make_work(p)
+    v = work_views(p, w)
+    contacts = 0
+    for trial in range(6):
+        x, u = random_state(rng, hyd)
+        dist = rng.normal(size=n) if trial % 2 else np.zeros(n)
+        v["TAU_DIST"][:] = dist
+        if env[E_ON]:  # wall 2 cm above or below the end effector (a run-time value of p)
+            env = env.copy()
+            env[E_OFFSET] = arm.fk(x[:n])[2] + (0.02 if trial % 3 else -0.02)
+            p[int(p[P_WALL]) + E_OFFSET] = env[E_OFFSET]
+        dx = np.zeros(4 * n)
+        physics.plant_rhs(p, w, x, u, dx)
+        ref, X, V, F = reference_rhs(arm, hyd, env, x, u, dist)
+        close_state(dx, ref, n)
+        physics.plant_outputs(p, w, x)
+        close(v["X"], X)
+        close(v["V"], V)
+        if np.any(F != 0):
+            contacts += 1
+            close(v["F"], F)
+        else:
+            assert np.all(v["F"] == 0)
+        xs = x.copy()
+        physics.rk4_step(p, w, xs, u, 1e-4)
+        close_state(xs - x, reference_rk4(arm, hyd, env, x, u, dist, 1e-4) - x, n, 1e-10)
+        close_state(xs, reference_rk4(arm, hyd, env, x, u, dist, 1e-4), n)
+    if name != "paper":
+        assert contacts > 0  # the wall force is exercised
+
+
+# ---- generated == generic ------------------------------------------------------------------
+def _compare_generated(name, rng, entry_points=None, trials=3):
+    arm, hyd, env = case(name)
+    n = arm.n
+    p = pack_params(arm, hyd, env)
+    mod = codegen.generated(p)
+    assert codegen.HEADER in Path(mod.__file__).read_text()
+    wa = make_work(p)
+    wb = make_work(p)
+    for _ in range(trials):
+        x, u = random_state(rng, hyd)
+        dist = rng.normal(size=n)
+        for w in (wa, wb):
+            w[work_block(p, "TAU_DIST")] = dist
+        q, qd, vv, a = x[:n], x[n:2 * n], rng.normal(size=n), rng.normal(size=n)
+        for fname, (kinds, wout) in codegen.ENTRY_POINTS.items():
+            if entry_points is not None and fname not in entry_points:
+                continue
+            args = {"n": q, "4n": x}
+            arglist = []
+            for j, kind in enumerate(kinds):
+                if kind == "scalar":
+                    arglist.append(1e-4)
+                elif kind.endswith("_out"):
+                    buf = np.zeros(4 * n if kind.startswith("4n") else n)
+                    arglist.append(buf)
+                elif kind == "4n_inout":
+                    arglist.append(x.copy())
+                elif fname == "passivity_torque":
+                    arglist.append((qd, vv, a)[j])
+                elif fname == "bias":
+                    arglist.append(qd)
+                else:
+                    arglist.append(args[kind])
+            arglist2 = [c.copy() if isinstance(c, np.ndarray) else c for c in arglist]
+            # the same inputs in w (frames etc.) for both
+            wb[:] = wa
+            getattr(physics, fname)(p, wa, *arglist)
+            getattr(mod, fname)(p, wb, *arglist2)
+            for c1, c2, kind in zip(arglist, arglist2, kinds, strict=True):
+                if kind.endswith("_out") or kind.endswith("inout"):
+                    if kind.startswith("4n"):
+                        close_state(c2, c1, n)
+                    else:
+                        close(c2, c1)
+            for blk in wout:
+                sl = work_block(p, blk)
+                if blk == "FRAME":
+                    # kinematics outputs: R, O, C, I columns
+                    fa = work_views(p, wa)["FRAME"][:, :24]
+                    fb = work_views(p, wb)["FRAME"][:, :24]
+                    close(fb, fa)
+                else:
+                    close(wb[sl], wa[sl])
+            wa[:] = wb  # continue from the same work state
+    return p, mod
+
+
+@pytest.mark.parametrize("name", ["paper", "locked_mid"])
+def test_generated_matches_generic_all_entry_points(rng, name):
+    _compare_generated(name, rng)
+
+
+@pytest.mark.parametrize("name", ["planar6", "spatial6_cyl"])
+def test_generated_plant_matches_generic_6dof(rng, name):
+    # the plant only: compiling every entry point of a 6-DOF arm takes ~20 s
+    _compare_generated(name, rng, ("plant_outputs", "plant_rhs", "rk4_step"))
+
+
+def test_generated_source_depends_on_structure_only():
+    arm, hyd, env = case("paper")
+    p = pack_params(arm, hyd, env)
+    src = codegen.generate_source(p)
+    q = p.copy()
+    q[int(p[P_LINK]) + L_MASS] *= 1.7  # a mass
+    q[int(p[P_LINK]) + L_WIDTH + L_MASS] *= 0.6
+    q[int(p[P_HYD]) + H_CLEAK] *= 3.0  # leakage
+    q[int(p[P_HYD]) + N_H + 10] *= 0.8  # bulk modulus of joint 2
+    assert structure_key(q) == structure_key(p)
+    assert codegen.generate_source(q) == src
+    assert codegen.generated(q) is codegen.generated(p)
+    # the module computes with the new values (run-time reads), as the generic code does
+    mod = codegen.generated(q)
+    x, u = random_state(np.random.default_rng(3), hyd)
+    xa, xb = x.copy(), x.copy()
+    wa, wb = make_work(q), make_work(q)
+    physics.rk4_step(q, wa, xa, u, 1e-4)
+    mod.rk4_step(q, wb, xb, u, 1e-4)
+    close_state(xb, xa, 2)
+    # a structural change gives another module
+    arm2, hyd2, env2 = case("paper_wall")
+    assert codegen.generate_source(pack_params(arm2, hyd2, env2)) != src
+
+
+def test_generated_tau_dist_and_flag():
+    arm, hyd, env = case("paper")
+    p = pack_params(arm, hyd, env)
+    mod = codegen.generated(p)
+    w = make_work(p)
+    w[int(p[W_TAU_DIST])] = 5.0
+    x, u = random_state(np.random.default_rng(4), hyd)
+    xa, xb = x.copy(), x.copy()
+    wa = w.copy()
+    physics.rk4_step(p, wa, xa, u, 1e-4)
+    mod.rk4_step(p, w, xb, u, 1e-4)
+    close_state(xb, xa, 2)
+    assert w[int(p[W_FLAG])] == 0.0
+
+
+def test_handwritten_paper_plant_matches_generic():
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    try:
+        import handwritten_paper_plant as hw
+    finally:
+        sys.path.pop(0)
+    arm, hyd, env = case("paper")
+    p = pack_params(arm, hyd, env)
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        x, u = random_state(rng, hyd)
+        wa, wb = make_work(p), make_work(p)
+        wa[work_block(p, "TAU_DIST")] = wb[work_block(p, "TAU_DIST")] = rng.normal(size=2)
+        xa, xb = x.copy(), x.copy()
+        physics.rk4_step(p, wa, xa, u, 1e-4)
+        hw.rk4_step(p, wb, xb, u, 1e-4)
+        close_state(xb, xa, 2)
