@@ -4,6 +4,7 @@ Tolerance: 1e-12 relative to the size of each compared quantity (pinocchio-style
 of one algorithm against another). The generated modules go to a temporary cache folder.
 """
 
+import inspect
 import os
 import sys
 from pathlib import Path
@@ -190,6 +191,27 @@ def test_generic_rigid_body_matches_model_arm(rng, n):
             assert w[int(p[W_FLAG])] == 0.0
 
 
+@pytest.mark.parametrize("name", ["paper", "spatial6_cyl"])
+def test_generic_fused_model_terms(rng, name):
+    arm, hyd, env = case(name)
+    n = arm.n
+    p = pack_params(arm, hyd, env)
+    w = make_work(p)
+    for _ in range(3):
+        x, _u = random_state(rng, hyd)
+        q, qd = x[:n], x[n:2 * n]
+        vv, a, x3, f = rng.normal(size=n), rng.normal(size=n), rng.normal(size=n), rng.normal(size=3)
+        out = np.zeros(n)
+        physics.controller_terms(p, w, q, qd, vv, a, out)
+        close(out, arm.mass_matrix(q) @ a + arm.coriolis(q, qd) @ vv + arm.gravity_torque(q))
+        close(work_views(p, w)["J"], arm.jacobian(q))
+        physics.model_acceleration(p, w, q, qd, x3, f, out)
+        dxdq = np.array([nb_geometry(hyd, i, q[i])[1] for i in range(n)])
+        rhs = (dxdq * x3 + arm.jacobian(q).T @ f - arm.inverse_dynamics(q, qd, np.zeros(n))
+               - arm.joint_damping() * qd)
+        close(out, np.linalg.solve(arm.mass_matrix(q), rhs))
+
+
 def test_ldl_flags_a_matrix_that_is_not_positive_definite():
     arm, hyd, env = case("paper")
     p = pack_params(arm, hyd, env)
@@ -273,25 +295,22 @@ def _compare_generated(name, rng, entry_points=None, trials=3):
         for w in (wa, wb):
             w[work_block(p, "TAU_DIST")] = dist
         q, qd, vv, a = x[:n], x[n:2 * n], rng.normal(size=n), rng.normal(size=n)
+        x3 = hyd[:, 1] * x[2 * n:3 * n] - hyd[:, 2] * x[3 * n:]  # A1 P1 - A2 P2
+        f = rng.normal(size=3) * 20.0
         for fname, (kinds, wout) in codegen.ENTRY_POINTS.items():
             if entry_points is not None and fname not in entry_points:
                 continue
-            args = {"n": q, "4n": x}
+            fn = getattr(physics, fname)
+            names = list(inspect.signature(getattr(fn, "py_func", fn)).parameters)[2:]
+            named = {"q": q, "qd": qd, "v": vv, "a": a, "x": x, "u": u, "x3": x3, "f": f}
             arglist = []
-            for j, kind in enumerate(kinds):
+            for an, kind in zip(names, kinds, strict=True):
                 if kind == "scalar":
                     arglist.append(1e-4)
                 elif kind.endswith("_out"):
-                    buf = np.zeros(4 * n if kind.startswith("4n") else n)
-                    arglist.append(buf)
-                elif kind == "4n_inout":
-                    arglist.append(x.copy())
-                elif fname == "passivity_torque":
-                    arglist.append((qd, vv, a)[j])
-                elif fname == "bias":
-                    arglist.append(qd)
+                    arglist.append(np.zeros(4 * n if kind.startswith("4n") else n))
                 else:
-                    arglist.append(args[kind])
+                    arglist.append(named[an].copy())
             arglist2 = [c.copy() if isinstance(c, np.ndarray) else c for c in arglist]
             # the same inputs in w (frames etc.) for both
             wb[:] = wa
@@ -316,9 +335,14 @@ def _compare_generated(name, rng, entry_points=None, trials=3):
     return p, mod
 
 
-@pytest.mark.parametrize("name", ["paper", "locked_mid"])
-def test_generated_matches_generic_all_entry_points(rng, name):
-    _compare_generated(name, rng)
+def test_generated_matches_generic_all_entry_points(rng):
+    _compare_generated("paper", rng)
+
+
+def test_generated_matches_generic_locked_joints_and_cylinder(rng):
+    # passivity_torque and controller_terms are covered by the paper arm (compile time)
+    _compare_generated("locked_mid", rng, ("kinematics", "fk", "jacobian", "mass_matrix", "bias",
+                                           "plant_outputs", "rk4_step", "model_acceleration"))
 
 
 @pytest.mark.parametrize("name", ["planar6", "spatial6_cyl"])

@@ -113,7 +113,7 @@ __all__ = [
     "BRANCHING_PRIMITIVES", "kinematics", "fk", "jacobian", "rnea", "bias", "gravity",
     "passivity_torque", "mass_matrix", "ldl_factor", "ldl_solve", "geometry", "valve_flows",
     "chamber_rates", "actuator_torque", "x3_terms", "valve_x3_rate", "wall_force",
-    "plant_outputs", "plant_rhs", "rk4_step",
+    "plant_outputs", "plant_rhs", "rk4_step", "controller_terms", "model_acceleration",
 ]
 
 jit = nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -818,3 +818,50 @@ def rk4_step(p, w, x, u, dt):
     plant_rhs(p, w, xs, u, w[o4:o4 + m])
     for j in range(m):
         x[j] += dt / 6.0 * (w[o1 + j] + 2.0 * w[o2 + j] + 2.0 * w[o3 + j] + w[o4 + j])
+
+
+# ---- fused model evaluations for the controller and the observers ---------------------------
+@jit
+def controller_terms(p, w, q, qd, v, a, out):
+    """At (q, qd): frames, Jacobian (w's J) and ``M(q) a + C(q, qd) v + G(q)`` (n,) into out.
+
+    The FBSMC's (30) with ``v = x2s`` and ``a = x2s'``; one call instead of `kinematics`,
+    `jacobian` and `passivity_torque`. Uses TMP rows 0-2 and Q.
+    """
+    n = int(p[P_N])
+    oq = int(p[W_Q])
+    for i in range(n):
+        w[oq + i] = q[i]
+    kinematics(p, w, w[oq:oq + n])
+    jacobian(p, w)
+    passivity_torque(p, w, qd, v, a, out)
+
+
+@jit
+def model_acceleration(p, w, q, qd, x3, f, out):
+    """Model joint acceleration ``M^-1 (J_a x3 + J^T f - h - D qd)`` (n,) rad/s^2 into out.
+
+    (4)-(5) with the actuator state ``x3 = A1 P1 - A2 P2`` (n,) given (the ESO's model) and
+    an end-effector force f (3,) N; ``J_a = dx_a/dq`` from `geometry`. Sets w's FLAG when M is
+    not positive definite. Leaves M, J, H, RHS of (q, qd) in w.
+    """
+    n = int(p[P_N])
+    oq = int(p[W_Q])
+    oqd = int(p[W_QD])
+    oh = int(p[W_H])
+    oj = int(p[W_J])
+    orhs = int(p[W_RHS])
+    od = int(p[P_DAMP])
+    for i in range(n):
+        w[oq + i] = q[i]
+        w[oqd + i] = qd[i]
+    kinematics(p, w, w[oq:oq + n])
+    mass_matrix(p, w)
+    bias(p, w, w[oqd:oqd + n])
+    jacobian(p, w)
+    for i in range(n):
+        _, dxdq = geometry(p, i, q[i])
+        jtf = w[oj + i] * f[0] + w[oj + n + i] * f[1] + w[oj + 2 * n + i] * f[2]
+        w[orhs + i] = dxdq * x3[i] + jtf - w[oh + i] - p[od + i] * qd[i]
+    ldl_factor(p, w)
+    ldl_solve(p, w, w[orhs:orhs + n], out)
