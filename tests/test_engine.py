@@ -408,3 +408,21 @@ def test_handwritten_paper_plant_matches_generic():
         physics.rk4_step(p, wa, xa, u, 1e-4)
         hw.rk4_step(p, wb, xb, u, 1e-4)
         close_state(xb, xa, 2)
+
+
+def test_generated_fastmath_contract_arcp_only():
+    arm, hyd, env = case("paper")
+    p = pack_params(arm, hyd, env)
+    src = codegen.generate_source(p, fastmath=True)
+    assert 'fastmath={"contract", "arcp"}' in src and "fastmath=True" not in src
+    mod = codegen.generated(p, fastmath=True)
+    assert mod is not codegen.generated(p) and codegen.matches(mod, p)
+    x, u = random_state(np.random.default_rng(5), hyd)
+    xa, xb = x.copy(), x.copy()
+    physics.rk4_step(p, make_work(p), xa, u, 1e-4)
+    mod.rk4_step(p, make_work(p), xb, u, 1e-4)
+    close_state(xb, xa, 2)
+    bad = x.copy()
+    bad[1] = np.nan
+    mod.rk4_step(p, make_work(p), bad, u, 1e-4)
+    assert not np.all(np.isfinite(bad))
