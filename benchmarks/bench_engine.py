@@ -201,12 +201,21 @@ t2 = time.perf_counter()
 mod = codegen.generated(p)
 mod.rk4_step(p, make_work(p), x.copy(), u, 1e-5)
 t3 = time.perf_counter()
-print(f"{t1 - t0:.3f} {t2 - t1:.3f} {t3 - t2:.3f}")
+# the rest of what a case-1 loop needs from the engine
+w = make_work(p)
+q, v = x[:2].copy(), np.full(2, 0.1)
+mod.plant_outputs(p, w, x)
+mod.controller_terms(p, w, q, v, v, v, np.zeros(2))
+mod.model_acceleration(p, w, q, v, v, np.zeros(3), np.zeros(2))
+mod.fk(p, w)
+t4 = time.perf_counter()
+print(f"{t1 - t0:.3f} {t2 - t1:.3f} {t3 - t2:.3f} {t4 - t3:.3f}")
 """
 
 
 def compile_times():
-    """(import, generic rk4_step, generated rk4_step) seconds: cold (fresh caches), warm."""
+    """Seconds (import, generic rk4_step, generated rk4_step, other generated functions of a
+    case-1 loop), cold (fresh numba and generator caches) and warm (the same caches again)."""
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         env = dict(os.environ, HYDROFTC_CACHE=str(Path(tmp) / "gen"),
@@ -263,9 +272,10 @@ def main():
         ct = compile_times()
         print()
         print("paper arm compile, s (subprocess; cold = fresh numba and generator caches):")
-        for label, (imp, gen_c, gen_g) in ct.items():
+        for label, (imp, gen_c, gen_g, rest) in ct.items():
             print(f"  {label}: import {imp:.2f}, generic rk4_step {gen_c:.2f}, "
-                  f"generated (trace + write + compile) rk4_step {gen_g:.2f}")
+                  f"generated (trace + write + compile) rk4_step {gen_g:.2f}, "
+                  f"+ plant_outputs, controller_terms, model_acceleration, fk {rest:.2f}")
 
 
 if __name__ == "__main__":

@@ -1,2 +1,23 @@
-"""The engine: flat-array physics (`physics`), its layouts (`layout`) and the generator of
-specialised straight-line modules per arm structure (`codegen`)."""
+"""The engine: the physics on flat arrays, and straight-line code generated from it per arm.
+
+Three modules (issue 10; `hydroftc.simulate` will move here):
+
+* `layout`: ``p = pack_params(arm, actuators, wall)`` (float64 parameters; header of sizes and
+  block offsets, then link rows, active joints, damping, actuator table, wall, base, gravity)
+  and ``w = make_work(p)`` (float64 work: frames, M, its LDL^T factor, J, h, ..., RK4 stages,
+  the disturbance input TAU_DIST and the FLAG output); `work_views` names the blocks of w,
+  `structure_entries` lists what a generated module bakes in.
+* `physics`: the generic implementation for any n, numba-compiled, ``(p, w, ...)`` float64
+  arguments only: `physics.kinematics`, `fk`, `jacobian`, `rnea`, `bias`, `gravity`,
+  `passivity_torque`, `mass_matrix`, `ldl_factor`, `ldl_solve`, the per-joint actuator
+  functions (`geometry`, `valve_flows`, `chamber_rates`, `actuator_torque`, `x3_terms`,
+  `valve_x3_rate`), `wall_force`, `plant_outputs`, `plant_rhs`, `rk4_step`, and the fused
+  `controller_terms` and `model_acceleration`.
+* `codegen`: ``mod = codegen.generated(p)`` returns a module with the same functions (the
+  keys of `codegen.ENTRY_POINTS`, same arguments, same outputs) specialised to the structure
+  of ``p``; e.g. ``mod.rk4_step(p, w, x, u, dt)``. Values that sweeps vary stay run-time
+  reads of ``p``: one module serves a Monte Carlo over masses or leakage.
+
+A kernel picks ``step = mod.rk4_step`` or ``physics.rk4_step`` (same signature) and passes
+it to its compiled loop (numba specialises the loop per function).
+"""
