@@ -3,7 +3,8 @@
 Variants: ``old`` = `hydroftc.model.plant.nb_rk4_step` (named tuples), ``generic`` =
 `hydroftc.engine.physics.rk4_step` (flat arrays, any n), ``generated`` = the module of
 `hydroftc.engine.codegen.generated` for the arm's structure, ``hand`` = the hand-written paper
-arm (`handwritten_paper_plant.py`, paper arm only). Arms: the paper arm (n = 2), planar nR
+arm (`handwritten_paper_plant.py`, paper arm only), ``gen+fm`` = generated with
+``fastmath={"contract", "arcp"}``. Arms: the paper arm (n = 2), planar nR
 arms with rotary actuators (n = 2, 3, 6), a spatial 6-DOF arm with 2 cylinders and a wall in
 contact. Every variant is first checked against the generic one (1e-12 relative per state
 group). Cold and warm compile times of the generic and generated code are measured in
@@ -147,7 +148,8 @@ def bench_arm(label, arm, hyd, env, q0, with_old, repeats):
     x0 = _state(arm, hyd, q0)
     u = np.linspace(0.002, -0.001, n)
     mod = codegen.generated(p)
-    variants = {"generic": physics.rk4_step, "generated": mod.rk4_step}
+    variants = {"generic": physics.rk4_step, "generated": mod.rk4_step,
+                "gen+fm": codegen.generated(p, fastmath=True).rk4_step}
     if label.startswith("paper"):
         variants["hand"] = hw.rk4_step
     # agreement over 200 steps (each variant from the same start)
@@ -260,7 +262,7 @@ def main():
     hdr += f" {'/yardstick':>10s}" if yard else ""
     print(hdr)
     for label, res in rows:
-        for name in ("old", "generic", "generated", "hand"):
+        for name in ("old", "generic", "generated", "gen+fm", "hand"):
             if name not in res:
                 continue
             mn, md = res[name]

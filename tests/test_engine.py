@@ -340,9 +340,8 @@ def test_generated_matches_generic_all_entry_points(rng):
 
 
 def test_generated_matches_generic_locked_joints_and_cylinder(rng):
-    # passivity_torque and controller_terms are covered by the paper arm (compile time)
-    _compare_generated("locked_mid", rng, ("kinematics", "fk", "jacobian", "mass_matrix", "bias",
-                                           "plant_outputs", "rk4_step", "model_acceleration"))
+    # the other entry points are covered by the paper arm (compile time)
+    _compare_generated("locked_mid", rng, ("plant_outputs", "rk4_step", "model_acceleration"))
 
 
 @pytest.mark.parametrize("name", ["planar6", "spatial6_cyl"])

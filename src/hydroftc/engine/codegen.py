@@ -468,11 +468,14 @@ def cache_dir() -> Path:
 
 
 def _physics_hash() -> str:
+    """Hash of every source a generated module depends on: the generic physics, this
+    generator, the layout and the column constants of the model modules."""
+    from ..model import arm, environment, hydraulics
+    from . import layout
+
     h = hashlib.sha256()
-    for mod in (physics, sys.modules[__name__]):
+    for mod in (physics, sys.modules[__name__], layout, arm, environment, hydraulics):
         h.update(Path(mod.__file__).read_bytes())
-    layout = sys.modules[physics.__name__.rsplit(".", 1)[0] + ".layout"]
-    h.update(Path(layout.__file__).read_bytes())
     return h.hexdigest()
 
 
