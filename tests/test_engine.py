@@ -26,7 +26,7 @@ from hydroftc.engine.layout import (
     work_block,
     work_views,
 )
-from hydroftc.model.arm import L_MASS, L_WIDTH, SerialArm
+from hydroftc.model.arm import L_MASS, L_WIDTH, SerialArm, nb_jacobian_dot_qd, nb_kinematics
 from hydroftc.model.environment import E_OFFSET, E_ON, Wall, nb_contact_force
 from hydroftc.model.hydraulics import (
     H_CLEAK,
@@ -179,6 +179,13 @@ def test_generic_rigid_body_matches_model_arm(rng, n):
             physics.passivity_torque(p, w, qd, vv, a, out)
             ref = arm.mass_matrix(q) @ a + arm.coriolis(q, qd) @ vv + arm.gravity_torque(q)
             close(out, ref)
+            jd = np.zeros(3)
+            physics.jacobian_dot_qd(p, w, qd, jd)
+            wk = arm.work()
+            nb_kinematics(arm.data, q, wk)
+            jd_ref = np.zeros(3)
+            nb_jacobian_dot_qd(arm.data, wk, qd, jd_ref)
+            close(jd, jd_ref)
             tau = np.zeros(n)
             physics.rnea(p, w, qd, a, True, tau)
             close(tau, arm.inverse_dynamics(q, qd, a))
@@ -308,7 +315,7 @@ def _compare_generated(name, rng, entry_points=None, trials=3):
                 if kind == "scalar":
                     arglist.append(1e-4)
                 elif kind.endswith("_out"):
-                    arglist.append(np.zeros(4 * n if kind.startswith("4n") else n))
+                    arglist.append(np.zeros({"4n": 4 * n, "n": n, "3": 3}[kind.split("_")[0]]))
                 else:
                     arglist.append(named[an].copy())
             arglist2 = [c.copy() if isinstance(c, np.ndarray) else c for c in arglist]

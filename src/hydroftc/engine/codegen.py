@@ -48,6 +48,7 @@ ENTRY_POINTS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "kinematics": (("n",), ("FRAME",)),
     "fk": ((), ("X",)),
     "jacobian": ((), ("J",)),
+    "jacobian_dot_qd": (("n", "3_out"), ()),
     "mass_matrix": ((), ("M",)),
     "bias": (("n",), ("H",)),
     "gravity": (("n_out",), ()),
@@ -485,7 +486,8 @@ _loaded: dict[str, types.ModuleType] = {}
 def generated(p: np.ndarray, *, fastmath: bool = False) -> types.ModuleType:
     """The specialised module for the structure of ``p`` (written and imported on first use).
 
-    Its functions (the keys of `ENTRY_POINTS`: ``kinematics, fk, jacobian, mass_matrix, bias,
+    Its functions (the keys of `ENTRY_POINTS`: ``kinematics, fk, jacobian, jacobian_dot_qd,
+    mass_matrix, bias,
     gravity, passivity_torque, plant_outputs, plant_rhs, rk4_step, controller_terms,
     model_acceleration``) take the same arguments as those of
     `hydroftc.engine.physics` and write the same outputs (see `ENTRY_POINTS`; other blocks

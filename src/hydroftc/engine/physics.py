@@ -110,7 +110,7 @@ from .layout import (
 )
 
 __all__ = [
-    "BRANCHING_PRIMITIVES", "kinematics", "fk", "jacobian", "rnea", "bias", "gravity",
+    "BRANCHING_PRIMITIVES", "kinematics", "fk", "jacobian", "jacobian_dot_qd", "rnea", "bias", "gravity",
     "passivity_torque", "mass_matrix", "ldl_factor", "ldl_solve", "geometry", "valve_flows",
     "chamber_rates", "actuator_torque", "x3_terms", "valve_x3_rate", "wall_force",
     "plant_outputs", "plant_rhs", "rk4_step", "controller_terms", "model_acceleration",
@@ -418,6 +418,21 @@ def rnea(p, w, qd, qdd, with_gravity, tau):
         k = int(p[oa + i])
         if k >= 0:
             tau[k] = w[fi + W_R + 2] * mx + w[fi + W_R + 5] * my + w[fi + W_R + 8] * mz
+
+
+@jit
+def jacobian_dot_qd(p, w, qd, out):
+    """``Jdot(q, qd) qd`` (3,) m/s^2 into out: end-effector acceleration at zero joint
+    acceleration, from the gravity-free RNEA forward pass; needs `kinematics`. Uses TMP rows
+    0 and 3 (the torques of that pass are discarded)."""
+    n = int(p[P_N])
+    ot = int(p[W_TMP])
+    oe = int(p[W_FRAME]) + int(p[P_NLINK]) * W_WIDTH
+    for j in range(n):
+        w[ot + j] = 0.0
+    rnea(p, w, qd, w[ot:ot + n], False, w[ot + 3 * n:ot + 4 * n])
+    for r in range(3):
+        out[r] = w[oe + W_A + r]
 
 
 @jit
