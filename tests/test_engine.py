@@ -26,7 +26,16 @@ from hydroftc.engine.layout import (
     work_block,
     work_views,
 )
-from hydroftc.model.arm import L_MASS, L_WIDTH, SerialArm, nb_jacobian_dot_qd, nb_kinematics
+from hydroftc.model.arm import (
+    L_COM,
+    L_DAMP,
+    L_INERTIA,
+    L_MASS,
+    L_WIDTH,
+    SerialArm,
+    nb_jacobian_dot_qd,
+    nb_kinematics,
+)
 from hydroftc.model.environment import E_OFFSET, E_ON, Wall, nb_contact_force
 from hydroftc.model.hydraulics import (
     H_CLEAK,
@@ -380,6 +389,31 @@ def test_generated_source_depends_on_structure_only():
     # a structural change gives another module
     arm2, hyd2, env2 = case("paper_wall")
     assert codegen.generate_source(pack_params(arm2, hyd2, env2)) != src
+
+
+def test_structure_ignores_every_swept_value(rng):
+    """Masses, COMs, inertias, damping, every hydraulic and wall value are not structure."""
+    arm, hyd, env = case("spatial6_cyl")
+    p = pack_params(arm, hyd, env)
+    key = structure_key(p)
+    ol, oh, ow = int(p[P_LINK]), int(p[P_HYD]), int(p[P_WALL])
+    cols_link = [L_MASS, *range(L_COM, L_COM + 3), *range(L_INERTIA, L_INERTIA + 9), L_DAMP]
+    for i in range(arm.n_links):
+        for c in cols_link:
+            q = p.copy()
+            q[ol + i * L_WIDTH + c] += 0.1 + rng.uniform()
+            assert structure_key(q) == key, (i, c)
+    for j in range(arm.n):
+        for c in range(1, N_H):
+            if c in (14, 17) and p[oh + j * N_H + c] == 0.0:
+                continue  # q_center, phi exactly 0: structural zeros
+            q = p.copy()
+            q[oh + j * N_H + c] *= 1.3
+            assert structure_key(q) == key, (j, c)
+    for c in range(E_ON):
+        q = p.copy()
+        q[ow + c] = q[ow + c] * 1.3 + 0.1
+        assert structure_key(q) == key, c
 
 
 def test_generated_tau_dist_and_flag():
