@@ -73,7 +73,7 @@ def test_fault_free_contact_force_tracking():
 def test_diverging_run_reports_time_state_and_keeps_partial_data(change, state):
     """A run that leaves its physical bounds stops with status diverged, the time and the
     state; the samples before are kept (such scenarios pass the schema, not the physics)."""
-    sc = load_scenario("case1").replace(**change)
+    sc = load_scenario("case1").replace(arm_checks=False, **change)
     ds = simulate(sc, t_end=1.0, variant="no_ftc")
     st = json.loads(ds.attrs["status"])["no_ftc"]
     assert st["status"] == "diverged"

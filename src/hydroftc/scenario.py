@@ -8,6 +8,7 @@ the schema; `check` adds the checks that need the arm (joint indices, reach, joi
 
 from __future__ import annotations
 
+import difflib
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -16,11 +17,19 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-__all__ = ["Scenario", "ScenarioError", "check", "list_scenarios", "load_scenario"]
+__all__ = ["Scenario", "ScenarioError", "check", "check_indices", "list_scenarios",
+           "load_scenario", "parse_scenario", "scenario_warnings"]
 
-Pos = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-Finite = Annotated[float, Field(allow_inf_nan=False)]
+# strict: TOML's true/false and strings are refused where a number is expected (an int is
+# still accepted for a float field, ``t_end = 30``)
+Pos = Annotated[float, Field(gt=0, allow_inf_nan=False, strict=True)]
+NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False, strict=True)]
+Finite = Annotated[float, Field(allow_inf_nan=False, strict=True)]
+Count = Annotated[int, Field(ge=1, strict=True)]
+Flag = Annotated[bool, Field(strict=True)]
+Text = Annotated[str, Field(strict=True)]
+# a scenario name is an identifier: it names the output folder out/<name>
+Name = Annotated[str, Field(strict=True, pattern=r"^[A-Za-z_][A-Za-z0-9_-]{0,63}$")]
 
 
 class ScenarioError(ValueError):
@@ -34,8 +43,8 @@ class _Model(BaseModel):
 class TimeSettings(_Model):
     t_end: Pos = 30.0
     dt: Pos = 1e-5
-    ctrl_every: Annotated[int, Field(ge=1)] = 1
-    save_every: Annotated[int, Field(ge=1)] = 100
+    ctrl_every: Count = 1
+    save_every: Count = 100
 
     @model_validator(mode="after")
     def _dt_below_t_end(self):
@@ -102,7 +111,7 @@ class Trajectory(_Model):
 
 
 class Environment(_Model):
-    enabled: bool = False
+    enabled: Flag = False
     normal: tuple[Finite, Finite, Finite] = (0.0, 0.0, 1.0)
     offset_m: Finite = 0.0
     stiffness_N_per_m: NonNeg = 0.0
@@ -120,17 +129,17 @@ class Environment(_Model):
 
 class Fault(_Model):
     sensor: Literal["encoder", "force"]
-    channel: Annotated[int, Field(ge=0)]  # joint index (0 = first active joint) or axis 0..2
+    channel: Annotated[int, Field(ge=0, strict=True)]  # joint index (0 = first active joint) or axis 0..2
     kind: Literal["step", "ramp", "sinusoid", "drift", "intermittent"] = "step"
     onset_s: NonNeg = 0.0
     magnitude: Finite = 0.0  # deg (encoder) or N (force); drift: deg/s or N/s
     duration_s: NonNeg = 0.0  # ramp: time to reach the magnitude
     frequency_hz: NonNeg = 0.0  # sinusoid
     period_s: NonNeg = 0.0  # intermittent
-    duty: Annotated[float, Field(gt=0, le=1)] = 0.5
+    duty: Annotated[float, Field(gt=0, le=1, strict=True)] = 0.5
     gate: Literal["always", "force_desired", "contact"] = "always"
     ramp_time_s: NonNeg = 0.0  # rate limit: time to reach |magnitude|
-    end_s: Annotated[float, Field(gt=0)] = float("inf")
+    end_s: Annotated[float, Field(gt=0, strict=True)] = float("inf")
 
     @model_validator(mode="after")
     def _params(self):
@@ -151,7 +160,7 @@ class Noise(_Model):
     encoder_deg: NonNeg = 0.0  # standard deviation
     force_N: NonNeg = 0.0
     pressure_Pa: NonNeg = 0.0
-    seed: Annotated[int, Field(ge=0, lt=2**31)] = 1
+    seed: Annotated[int, Field(ge=0, lt=2**31, strict=True)] = 1
 
 
 class Observer(_Model):
@@ -165,14 +174,14 @@ class Observer(_Model):
     alpha3: Pos = 1.0
     sigma2: Pos = 0.01
     levant_lipschitz: Pos = 20.0
-    levant_order: Annotated[int, Field(ge=1, le=5)] = 2
+    levant_order: Annotated[int, Field(ge=1, le=5, strict=True)] = 2
 
 
 class JumpHold(_Model):
     omega: Pos = 60.0
     k_sigma: Pos = 6.0
     r_min_deg: Pos = 0.3
-    n_confirm: Annotated[int, Field(ge=1)] = 20
+    n_confirm: Count = 20
     force_threshold_N: Pos = 1.0
 
 
@@ -181,7 +190,7 @@ class Ekf(_Model):
 
     sigma_a: Pos = 0.5  # rad/s^2/sqrt(Hz), model (acceleration) uncertainty
     sigma_f: Pos = 0.1  # rad/sqrt(s), fault random walk
-    jacobian_every: Annotated[int, Field(ge=1)] = 10
+    jacobian_every: Count = 10
     fault_prior_deg: Pos = 20.0
 
 
@@ -208,15 +217,15 @@ class Impedance(_Model):
 
 
 class Variant(_Model):
-    label: str = ""
+    label: Text = ""
     estimator: Literal["paper_eso", "jump_hold", "gravity_ekf", "passthrough"] = "paper_eso"
     feedback: Literal["measured", "estimated"] = "measured"
     model_state: Literal["true", "measured", "estimated"] | None = None
 
 
 class Scenario(_Model):
-    name: str
-    description: str = ""
+    name: Name
+    description: Text = ""
     arm: Literal["paper-3dof"] = "paper-3dof"
     time: TimeSettings = TimeSettings()
     model_mismatch: ModelMismatch = ModelMismatch()
@@ -237,23 +246,65 @@ class Scenario(_Model):
             raise ValueError("variants: at least one variant is needed")
         return self
 
-    def replace(self, **changes) -> Scenario:
-        """A copy with top-level or dotted fields changed, validated again."""
+    def replace(self, *, arm_checks: bool = True, **changes) -> Scenario:
+        """A copy with top-level or dotted fields changed, validated like `load_scenario`.
+
+        ``sc.replace(**{"controller.k1": 80.0, "faults.0.onset_s": 2.0})``. A path that
+        does not exist raises `ScenarioError` with the closest valid name. With
+        ``arm_checks=False`` only the schema is checked, not `check` (joint range, reach):
+        for deliberately unphysical scenarios; indices are still checked before a run.
+        """
         data = self.model_dump(by_alias=True)
         for key, value in changes.items():
-            node = data
-            parts = key.split(".")
-            for p in parts[:-1]:
-                node = node[int(p)] if isinstance(node, list) else node[p]
-            node[parts[-1]] = value
-        return parse_scenario(data)
+            _set_path(data, key, value)
+        sc = parse_scenario(data)
+        if arm_checks:
+            check(sc)
+        return sc
+
+
+def _set_path(data: dict, key: str, value) -> None:
+    """Set ``data[a][b][0][c] = value`` for ``key = "a.b.0.c"``; unknown names raise
+    `ScenarioError` with the closest valid name (difflib)."""
+    node = data
+    parts = key.split(".")
+    for depth, p in enumerate(parts):
+        here = ".".join(parts[:depth + 1])
+        last = depth == len(parts) - 1
+        if isinstance(node, list):
+            if not p.isdigit() or int(p) >= len(node):
+                raise ScenarioError(f"{here}: no such entry ({len(node)} entries: "
+                                    f"0..{len(node) - 1})")
+            if last:
+                node[int(p)] = value
+            else:
+                node = node[int(p)]
+            continue
+        if not isinstance(node, dict):
+            raise ScenarioError(f"{here}: {'.'.join(parts[:depth])} has no fields")
+        if p not in node and not (last and depth == 1 and parts[0] == "variants"):
+            close = difflib.get_close_matches(p, [str(k) for k in node], n=1, cutoff=0.6)
+            hint = f"; did you mean {'.'.join([*parts[:depth], close[0]])!r}?" if close else \
+                f" (valid: {', '.join(sorted(map(str, node)))})"
+            raise ScenarioError(f"{here}: no such field{hint}")
+        if last:
+            node[p] = value
+        else:
+            if node[p] is None:
+                node[p] = {}
+            node = node[p]
 
 
 def _format(err: ValidationError) -> str:
     e = err.errors()[0]
     loc = ".".join(str(p) for p in e["loc"]) or "scenario"
     msg = e["msg"].removeprefix("Value error, ")
-    return f"{loc}: {msg}"
+    if e["type"] == "string_pattern_mismatch" and loc == "name":
+        msg = ("must be an identifier (letters, digits, '_' and '-', starting with a letter "
+               f"or '_', at most 64 characters), got {e.get('input')!r}")
+    elif e["type"] in ("float_type", "int_type", "bool_type", "string_type"):
+        msg = f"{msg}, got {type(e.get('input')).__name__} {e.get('input')!r}"[:200]
+    return f"{loc}: {msg}".replace("\n", " ")
 
 
 def parse_scenario(data: dict) -> Scenario:
@@ -278,6 +329,32 @@ def list_scenarios() -> list[tuple[str, str]]:
     return out
 
 
+def _read_toml(path: Path) -> dict:
+    """Parse a TOML file; every way a file can be unreadable is a one-line ScenarioError."""
+    if path.is_dir():
+        raise ScenarioError(f"scenario: {str(path)!r} is a directory, not a TOML file")
+    try:
+        raw = path.read_bytes()
+    except OSError as err:
+        raise ScenarioError(f"scenario: cannot read {str(path)!r} ({err.strerror})") from None
+    head = raw[:256]
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")) or (
+            len(head) >= 8 and max(head[0::2].count(0), head[1::2].count(0)) > len(head) // 4):
+        raise ScenarioError(f"scenario: {str(path)!r} looks UTF-16 encoded; TOML must be "
+                            "UTF-8 (save it as UTF-8)")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ScenarioError(f"scenario: {str(path)!r} is not UTF-8 text (byte {err.start}: "
+                            "a binary file?)") from None
+    if "\x00" in text:
+        raise ScenarioError(f"scenario: {str(path)!r} contains NUL bytes (a binary file?)")
+    try:
+        return tomllib.loads(text.removeprefix("\ufeff"))
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(f"scenario: not valid TOML ({err})".replace("\n", " ")) from None
+
+
 def load_scenario(path_or_name: str | Path) -> Scenario:
     """Load a bundled scenario by name or a TOML file, then `check` it."""
     bundled = _bundled()
@@ -285,11 +362,7 @@ def load_scenario(path_or_name: str | Path) -> Scenario:
     if not path.exists():
         raise ScenarioError(f"scenario: no bundled scenario or file named {str(path_or_name)!r}"
                             f" (bundled: {', '.join(sorted(bundled))})")
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(f"scenario: not valid TOML ({err})") from None
+    data = _read_toml(path)
     scenario = parse_scenario(data)
     check(scenario)
     return scenario
@@ -301,13 +374,8 @@ def check(sc: Scenario) -> None:
 
     model = get_model(sc.arm)
     n = model.arm.n
-    if sc.trajectory.mode == "joint" and len(sc.trajectory.joint) != n:
-        raise ScenarioError(f"trajectory.joint: {len(sc.trajectory.joint)} entries for an arm "
-                            f"with {n} active joints")
-    for k, f in enumerate(sc.faults):
-        if f.sensor == "encoder" and f.channel >= n:
-            raise ScenarioError(f"faults.{k}.channel: joint {f.channel} does not exist "
-                                f"(the arm has {n} active joints: 0..{n - 1})")
+    check_indices(sc, n)
+    _check_limits(sc)
     if sc.trajectory.mode == "joint":
         from .simulate.runner import reference_channels
 
@@ -342,3 +410,67 @@ def check(sc: Scenario) -> None:
                 f"trajectory.task: the path point {np.round(X[k], 3).tolist()} m at "
                 f"t = {ts[k]:.2f} s is {dist[k]:.3f} m from the shoulder, beyond the reach "
                 f"{reach:.3f} m of arm {sc.arm!r}")
+
+
+def check_indices(sc: Scenario, n: int) -> None:
+    """Every index the compiled kernel will use is in range (a bad one would write outside
+    its arrays): joint trajectory count, fault channels (joints 0..n-1, axes 0..2)."""
+    if sc.trajectory.mode == "joint" and len(sc.trajectory.joint) != n:
+        raise ScenarioError(f"trajectory.joint: {len(sc.trajectory.joint)} entries for an arm "
+                            f"with {n} active joints")
+    for k, f in enumerate(sc.faults):
+        if f.sensor == "encoder" and not 0 <= f.channel < n:
+            raise ScenarioError(f"faults.{k}.channel: joint {f.channel} does not exist "
+                                f"(the arm has {n} active joints: 0..{n - 1})")
+        if f.sensor == "force" and not 0 <= f.channel < 3:
+            raise ScenarioError(f"faults.{k}.channel: axis {f.channel} does not exist "
+                                "(force axes 0, 1, 2)")
+
+
+GAIN_LIMIT = 1e9  # no gain of a physical loop comes near; above it float arithmetic is lost
+ENCODER_FAULT_LIMIT_DEG = 360.0  # one revolution (deg, or deg/s for a drift)
+FORCE_FAULT_LIMIT_N = 1e5
+
+
+def _check_limits(sc: Scenario) -> None:
+    """Values that pass the schema but are far outside any physical range are refused."""
+    for section in ("controller", "observer", "impedance", "jump_hold", "ekf"):
+        model = getattr(sc, section)
+        for fname, info in type(model).model_fields.items():
+            v = getattr(model, fname)
+            if isinstance(v, float) and abs(v) > GAIN_LIMIT:
+                raise ScenarioError(f"{section}.{info.alias or fname}: {v:g} is above "
+                                    f"{GAIN_LIMIT:g}, outside any physical range")
+    for k, f in enumerate(sc.faults):
+        lim, unit = ((ENCODER_FAULT_LIMIT_DEG, "deg") if f.sensor == "encoder"
+                     else (FORCE_FAULT_LIMIT_N, "N"))
+        if abs(f.magnitude) > lim:
+            raise ScenarioError(f"faults.{k}.magnitude: |{f.magnitude:g}| {unit}"
+                                f"{'/s' if f.kind == 'drift' else ''} is above {lim:g}, "
+                                "not a sensor fault this model can represent")
+    t = sc.time
+    n_steps = int(round(t.t_end / t.dt))
+    if t.save_every > n_steps:
+        raise ScenarioError(f"time.save_every: {t.save_every} is more than the run's "
+                            f"{n_steps} steps (t_end / dt): only the initial sample would be saved")
+
+
+def scenario_warnings(sc: Scenario) -> list[str]:
+    """Things that are valid but probably not what was meant, one sentence each, starting
+    with the field path. The CLI prints them and records them in metrics.json."""
+    out = []
+    t_end = sc.time.t_end
+    for k, f in enumerate(sc.faults):
+        if f.onset_s >= t_end:
+            out.append(f"faults.{k}.onset_s: the fault starts at {f.onset_s:g} s, at or after "
+                       f"t_end = {t_end:g} s: it never acts")
+        if f.sensor == "force" and sc.trajectory.mode == "joint":
+            out.append(f"faults.{k}.sensor: a force-sensor fault in joint mode has no effect "
+                       "(the force loop runs in task mode only)")
+    if sc.environment.enabled and sc.trajectory.mode == "joint":
+        out.append("environment.enabled: a wall in joint mode; the joint controller ignores "
+                   "contact forces (use trajectory.mode = 'task' for impedance control)")
+    n_save = int(round(t_end / sc.time.dt)) // sc.time.save_every + 1
+    if n_save < 10:
+        out.append(f"time.save_every: only {n_save} samples are saved")
+    return out

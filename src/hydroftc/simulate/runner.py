@@ -38,7 +38,7 @@ from ..model.environment import Wall
 from ..model.hydraulics import actuator_table
 from ..model.library import RobotModel, get_model
 from ..model.plant import make_plant_work, state_slices
-from ..scenario import Scenario, ScenarioError, load_scenario
+from ..scenario import Scenario, ScenarioError, check_indices, load_scenario
 from . import kernel as K
 from . import signals as S
 
@@ -157,8 +157,8 @@ class SimulationSetup:
 
 def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = None,
                 variant: str | None = None) -> SimulationSetup:
-    if dt is not None or t_end is not None:
-        sc = sc.replace(**{"time.dt": dt if dt is not None else sc.time.dt,
+    if dt is not None or t_end is not None:  # schema checks; the arm checks were the caller's
+        sc = sc.replace(arm_checks=False, **{"time.dt": dt if dt is not None else sc.time.dt,
                            "time.t_end": t_end if t_end is not None else sc.time.t_end})
     if variant is not None and variant not in sc.variants:
         raise ScenarioError(f"variant: {variant!r} is not one of {sorted(sc.variants)}")
@@ -167,6 +167,7 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
     plant = get_model(sc.arm, mass_scale=mm.mass_scale, leakage_scale=mm.leakage_scale,
                       bulk_modulus_scale=mm.bulk_modulus_scale)
     n = model.arm.n
+    check_indices(sc, n)  # every path into the kernel: a bad index would write out of bounds
     t = sc.time
     n_steps = int(round(t.t_end / t.dt))
     h = t.dt * t.ctrl_every
@@ -271,7 +272,11 @@ def _state_name(setup: SimulationSetup, index: int) -> str:
 
 def run_variant(setup: SimulationSetup, name: str,
                 progress: Callable[[float], None] | None = None) -> dict:
-    """Run one variant; returns buffers' output rows, status and wall time."""
+    """Run one variant; returns buffers' output rows, status and wall time.
+
+    Ctrl-C (KeyboardInterrupt) between kernel chunks returns the rows simulated so far
+    with status ``"interrupted"`` and the time reached in ``time``.
+    """
     inp = setup.inputs[name]
     buf = _buffers(setup, inp)
     K.run_kernel(inp, buf, 0, 0, 0)  # compile (or load the cache) outside the timing
@@ -281,15 +286,21 @@ def run_variant(setup: SimulationSetup, name: str,
     row = 0
     wall = 0.0
     step = 0
-    while step <= setup.n_steps:
-        t0 = _time.perf_counter()
-        row = K.run_kernel(inp, buf, step, step + chunk, row)
-        wall += _time.perf_counter() - t0
-        step += chunk
-        if progress is not None:
-            progress(min(1.0, step / max(setup.n_steps, 1)))
-        if buf.status[0] != K.ST_OK:
-            break
+    try:
+        while step <= setup.n_steps:
+            t0 = _time.perf_counter()
+            row = K.run_kernel(inp, buf, step, step + chunk, row)
+            wall += _time.perf_counter() - t0
+            step += chunk
+            if progress is not None:
+                progress(min(1.0, step / max(setup.n_steps, 1)))
+            if buf.status[0] != K.ST_OK:
+                break
+    except KeyboardInterrupt:
+        t_int = max(row - 1, 0) * float(inp.settings[K.R_DT]) * int(inp.config[K.C_SAVE_EVERY])
+        return {"out": buf.out[:max(row, 1)], "rows": row, "status": "interrupted",
+                "message": f"interrupted at t = {t_int:.6g} s", "time": t_int,
+                "wall_time_s": wall}
     code = int(buf.status[0])
     if code == K.ST_OK:
         message = "completed"
