@@ -1,25 +1,50 @@
-"""The ``hydroftc`` command (contract in ARCHITECTURE.md): list, run, analyze.
+"""The ``hydroftc`` command (contract in ARCHITECTURE.md): list, run, analyze, report.
 
 Exit codes: 0 success; 2 invalid input (one line naming the field, no traceback);
-3 a run diverged (recorded in metrics.json, results kept).
+3 a run diverged (recorded in metrics.json, results kept); 130 interrupted (Ctrl-C: the
+rows simulated so far are kept, marked ``interrupted``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import typer
 
-from .scenario import Scenario, ScenarioError, list_scenarios, load_scenario
+from ._version import __version__
+from .scenario import Scenario, ScenarioError, list_scenarios, load_scenario, scenario_warnings
+
+EXIT_CODES = ("Exit codes: 0 success; 2 invalid input (one line naming the field); "
+              "3 a run diverged (recorded in metrics.json); 130 interrupted (Ctrl-C, the rows "
+              "so far are kept).")
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
-                  help="Sensor-fault estimation and fault-tolerant control of hydraulic arms.")
+                  help="Sensor-fault estimation and fault-tolerant control of hydraulic arms.\n\n"
+                  + EXIT_CODES)
+
+EXIT_INVALID, EXIT_DIVERGED, EXIT_INTERRUPTED = 2, 3, 130
 
 
-def _fail(msg: str, code: int = 2):
-    typer.echo(f"error: {msg}", err=True)
+def _version(value: bool):
+    if value:
+        typer.echo(f"hydroftc {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _main(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="print the version and exit")):
+    """Sensor-fault estimation and fault-tolerant control of hydraulic arms."""
+
+
+def _fail(msg: str, code: int = EXIT_INVALID):
+    typer.echo(f"error: {' '.join(str(msg).split())}", err=True)
     raise typer.Exit(code)
 
 
@@ -32,24 +57,135 @@ def _load(name: str) -> Scenario:
 
 @app.command("list")
 def list_cmd():
-    """The bundled scenarios, one per line, name first."""
+    """The bundled scenarios, one per line, name first, then the variants."""
     for name, desc in list_scenarios():
-        typer.echo(f"{name}\t{desc}")
+        variants = ", ".join(load_scenario(name).variants)
+        typer.echo(f"{name}\tvariants: {variants}\t{desc}")
 
 
-@app.command()
-def run(scenario: str,
+class _Progress:
+    """A rich bar on a terminal; otherwise one line on stderr every ``every_s`` seconds
+    (and at the end of each variant); nothing with ``--quiet``."""
+
+    def __init__(self, quiet: bool, every_s: float = 5.0):
+        self.quiet = quiet
+        self.tty = sys.stderr.isatty()
+        self.every_s = every_s
+        self._bar = None
+
+    def __enter__(self):
+        if not self.quiet and self.tty:
+            from rich.progress import Progress
+
+            self._bar = Progress(transient=True)
+            self._bar.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        if self._bar is not None:
+            self._bar.__exit__(*exc)
+
+    def callback(self, label: str, t_end: float):
+        if self.quiet:
+            return None
+        if self._bar is not None:
+            task = self._bar.add_task(label, total=1.0)
+            return lambda f: self._bar.update(task, completed=f)
+        state = {"last": time.monotonic(), "done": False}
+
+        def report(f: float):
+            now = time.monotonic()
+            if state["done"]:
+                return
+            if now - state["last"] >= self.every_s or f >= 1.0:
+                state["last"], state["done"] = now, f >= 1.0
+                typer.echo(f"{label}: {100 * f:.0f} % (t = {f * t_end:.4g} of {t_end:g} s)",
+                           err=True)
+        return report
+
+    def note(self, text: str):
+        if not self.quiet:
+            typer.echo(text, err=True)
+
+
+def _check_outdir(outdir: Path) -> None:
+    if outdir.exists() and not outdir.is_dir():
+        _fail(f"--out: {str(outdir)!r} exists and is not a directory")
+    try:
+        outdir.mkdir(parents=True, exist_ok=True)
+        fd, probe = __import__("tempfile").mkstemp(prefix=".probe", dir=outdir)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        _fail(f"--out: cannot write into {str(outdir)!r} ({err.strerror or err})")
+
+
+def _default_outdir(sc: Scenario) -> Path:
+    # the name is an identifier (scenario.Name), so this stays below out/
+    out = Path("out") / sc.name
+    if Path("out").resolve() not in out.resolve().parents:  # defence in depth
+        _fail(f"name: {sc.name!r} does not give a folder inside out/")
+    return out
+
+
+@app.command(help="Run SCENARIO (bundled name or TOML file): results.nc, metrics.json, "
+             "scenario.toml, figures/ (and report.html with --report).\n\n" + EXIT_CODES)
+def run(ctx: typer.Context, scenario: str,
         out: Path = typer.Option(None, "--out", help="output folder (default out/<name>)"),
         dt: float = typer.Option(None, "--dt", help="plant step, s"),
         t_end: float = typer.Option(None, "--t-end", help="horizon, s"),
         variant: str = typer.Option(None, "--variant", help="run only this variant"),
-        no_plots: bool = typer.Option(False, "--no-plots", help="skip the figures")):
-    """Run SCENARIO (bundled name or TOML file): results.nc, metrics.json, scenario.toml,
-    figures/."""
+        no_plots: bool = typer.Option(False, "--no-plots", help="skip the figures"),
+        report: bool = typer.Option(False, "--report", help="also write report.html"),
+        quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress output"),
+        max_output_gib: float = typer.Option(
+            2.0, "--max-output-gib", envvar="HYDROFTC_MAX_OUTPUT_GIB",
+            help="refuse runs whose output would exceed this size (GiB)"),
+        max_run_hours: float = typer.Option(
+            12.0, "--max-run-hours", envvar="HYDROFTC_MAX_RUN_HOURS",
+            help="refuse runs estimated to take longer (hours)")):
+    try:
+        code = _run(scenario, out, dt, t_end, variant, no_plots, report, quiet,
+                    max_output_gib, max_run_hours, _command_line(ctx))
+    except KeyboardInterrupt:
+        typer.echo("interrupted before any row was simulated; nothing written", err=True)
+        raise typer.Exit(EXIT_INTERRUPTED) from None
+    if code:
+        raise typer.Exit(code)
+
+
+def _command_line(ctx) -> list[str]:
+    """``hydroftc <command> ARGS --option value ...`` as given (also when called in-process,
+    where sys.argv is someone else's): the arguments and the options not left at default."""
+    argv = ["hydroftc", ctx.info_name or ""]
+    for param in ctx.command.params:
+        src = ctx.get_parameter_source(param.name)
+        if getattr(src, "name", "") not in ("COMMANDLINE", "ENVIRONMENT"):
+            continue
+        value = ctx.params[param.name]
+        if param.param_type_name == "argument":
+            argv.append(str(value))
+        elif getattr(param, "is_flag", False):
+            argv += [param.opts[0]] if value else []
+        else:
+            argv += [param.opts[0], str(value)]
+    return argv
+
+
+def _run(scenario, out, dt, t_end, variant, no_plots, report, quiet, max_output_gib,
+         max_run_hours, argv) -> int:
     import tomli_w
-    from rich.progress import Progress
 
     from .analysis.metrics import compute_metrics, summary_table
+    from .outputs import (
+        COMPILE_SECONDS,
+        estimate_run,
+        kernel_is_cached,
+        provenance,
+        write_json_atomic,
+        write_netcdf_atomic,
+        write_text_atomic,
+    )
     from .simulate.runner import build_setup, run_variant, to_dataset
 
     sc = _load(scenario)
@@ -57,34 +193,102 @@ def run(scenario: str,
         if dt is not None or t_end is not None:
             sc = sc.replace(**{"time.dt": dt if dt is not None else sc.time.dt,
                                "time.t_end": t_end if t_end is not None else sc.time.t_end})
+        if variant is not None and variant not in sc.variants:
+            raise ScenarioError(f"--variant: {variant!r} is not one of {sorted(sc.variants)}")
+        if variant is not None:  # the saved scenario records this variant only
+            sc = sc.replace(variants={variant: sc.variants[variant].model_dump()})
+    except (ScenarioError, ValueError) as err:
+        _fail(str(err))
+    est = estimate_run(sc)
+    if est["output_bytes"] > max_output_gib * 2**30 or est["seconds"] > max_run_hours * 3600:
+        _fail(f"time: the run is too large: {est.text()}; the limits are "
+              f"{max_output_gib:g} GiB (--max-output-gib) and {max_run_hours:g} h "
+              "(--max-run-hours); shorten t_end or raise dt / save_every")
+    try:
         setup = build_setup(sc, variant=variant)
     except (ScenarioError, ValueError) as err:
         _fail(str(err))
-    outdir = out if out is not None else Path("out") / sc.name
-    outdir.mkdir(parents=True, exist_ok=True)
+    outdir = out if out is not None else _default_outdir(sc)
+    _check_outdir(outdir)
+    warnings = scenario_warnings(sc)
+    for w in warnings:
+        typer.echo(f"warning: {w}", err=True)
+    with contextlib.suppress(FileNotFoundError):  # no stale 'finished' marker during the run
+        (outdir / "metrics.json").unlink()
     results = {}
-    with Progress(transient=True) as bar:
+    interrupted = None
+    with _Progress(quiet) as prog:
+        if est["seconds"] > 30:
+            prog.note(f"estimate: {est.text()}")
+        if not kernel_is_cached():
+            prog.note("compiling the simulation kernel (first run only, about "
+                      f"{COMPILE_SECONDS} s)")
         for name in setup.inputs:
-            task = bar.add_task(f"{sc.name}:{name}", total=1.0)
-            results[name] = run_variant(setup, name,
-                                        lambda f, _t=task: bar.update(_t, completed=f))
+            r = run_variant(setup, name, prog.callback(f"{sc.name}:{name}", sc.time.t_end))
+            results[name] = r
+            if r["status"] == "interrupted":
+                interrupted = (name, r["time"])
+                break
+    scenario_toml = tomli_w.dumps(_toml_ready(sc.model_dump(by_alias=True, exclude_none=True)))
+    prov = provenance(scenario_toml, seeds={"noise.seed": sc.noise.seed}, argv=argv)
+    status = "interrupted" if interrupted else (
+        "ok" if all(r["status"] == "ok" for r in results.values()) else "diverged")
     ds = to_dataset(setup, results)
-    ds.to_netcdf(outdir / "results.nc", engine="h5netcdf")
+    ds.attrs.update(run_status=status, warnings=json.dumps(warnings),
+                    provenance=json.dumps(prov), hydroftc_version=prov["hydroftc_version"],
+                    git_commit=prov["git_commit"] or "", command=prov["command"])
+    if interrupted:
+        ds.attrs.update(interrupted_variant=interrupted[0], interrupted_time_s=interrupted[1])
+    write_netcdf_atomic(ds, outdir / "results.nc")
+    write_text_atomic(outdir / "scenario.toml", scenario_toml)
     metrics = compute_metrics(ds)
-    (outdir / "metrics.json").write_text(json.dumps(metrics, indent=2))
-    (outdir / "scenario.toml").write_text(tomli_w.dumps(_toml_ready(
-        sc.model_dump(by_alias=True, exclude_none=True))))
-    if not no_plots:
+    for name, r in results.items():
+        if r["status"] == "interrupted":
+            metrics["variants"][name]["status"] = "interrupted"
+            metrics["variants"][name]["interrupted_time_s"] = r["time"]
+    metrics["status"] = status if status != "ok" else metrics["status"]
+    if interrupted:
+        metrics["interrupted"] = {"variant": interrupted[0], "time_s": interrupted[1],
+                                  "not_run": [v for v in setup.inputs if v not in results]}
+    metrics["warnings"] = warnings
+    metrics["provenance"] = {k: v for k, v in prov.items() if k != "scenario_toml"}
+    if not no_plots and not interrupted:
         from .plots import save_figures
 
         save_figures(ds, outdir / "figures")
+    if report and not interrupted:
+        from .report import write_report
+
+        write_report(outdir, ds=ds, metrics=metrics)
+    write_json_atomic(outdir / "metrics.json", metrics)  # last: marks a finished output
+    if interrupted:
+        typer.echo(f"interrupted at t = {interrupted[1]:.4g} s in variant {interrupted[0]}; "
+                   f"the rows so far are in {outdir}", err=True)
+        return EXIT_INTERRUPTED
     typer.echo(summary_table(metrics))
     typer.echo(f"results in {outdir}")
     if metrics["status"] != "ok":
         for name, r in results.items():
             if r["status"] != "ok":
                 typer.echo(f"variant {name} diverged: {r['message']}", err=True)
-        raise typer.Exit(3)
+        return EXIT_DIVERGED
+    return 0
+
+
+@app.command("report")
+def report_cmd(out_dir: Path = typer.Argument(..., help="a run, sweep or benchmark folder")):
+    """Write OUT_DIR/report.html: one self-contained page (works offline)."""
+    try:
+        from .report import ReportError, write_report
+    except ImportError as err:
+        _fail(f"report: needs the optional extra 'report' (pip install hydroftc[report]): {err}")
+    if not out_dir.is_dir():
+        _fail(f"OUT_DIR: {str(out_dir)!r} is not a directory")
+    try:
+        path = write_report(out_dir)
+    except ReportError as err:
+        _fail(str(err))
+    typer.echo(f"report in {path}")
 
 
 def _toml_ready(obj):
@@ -98,7 +302,10 @@ def _toml_ready(obj):
 @app.command()
 def analyze(scenario: str, as_json: bool = typer.Option(False, "--json",
                                                          help="print the JSON report")):
-    """Stability (A1, A2, Lyapunov, bounds) and observability at the scenario's poses."""
+    """Stability (A1, A2, Lyapunov, bounds) and observability at the scenario's poses.
+
+    Angles are in deg in the text and in the JSON (``q_deg``); ``units`` in the JSON gives
+    the unit of every quantity. Contact is analysed only when the scenario has a wall."""
     from .analysis import analyze as run_analysis
     from .analysis import format_report
 
@@ -108,6 +315,8 @@ def analyze(scenario: str, as_json: bool = typer.Option(False, "--json",
         report = run_analysis(arm, poses, gains, **kw)
     except (ScenarioError, ValueError) as err:
         _fail(str(err))
+    if not sc.environment.enabled:
+        report = _without_contact(report)
     text_extra = ""
     if sc.trajectory.mode == "task" and sc.environment.enabled:
         from .analysis.impedance import force_loop
@@ -124,9 +333,26 @@ def analyze(scenario: str, as_json: bool = typer.Option(False, "--json",
                        f"{paper['routh_margin']:.3g}: "
                        + ("stable." if paper["stable"] else "unstable."))
     if as_json:
-        typer.echo(json.dumps(report, indent=2))
+        from .analysis.units import with_units
+
+        typer.echo(json.dumps(with_units(report), indent=2))
     else:
         typer.echo(format_report(report) + text_extra)
+
+
+def _without_contact(report):
+    """The report without its contact mode (a scenario with no wall has no contact)."""
+    out = {}
+    for k, v in report.items():
+        if k in ("contact", "contact_force", "in_contact", "touching", "penetration"):
+            continue
+        if isinstance(v, dict):
+            out[k] = _without_contact(v)
+        elif isinstance(v, list):
+            out[k] = [_without_contact(x) if isinstance(x, dict) else x for x in v]
+        else:
+            out[k] = v
+    return out
 
 
 def analysis_inputs(sc: Scenario):

@@ -31,6 +31,8 @@ import xarray as xr
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from .outputs import atomic_path
+
 __all__ = [
     "DPI",
     "MAX_POINTS",
@@ -83,7 +85,8 @@ def _labels(ds: xr.Dataset) -> dict[str, str]:
         lab = raw if isinstance(raw, Mapping) else json.loads(raw) if raw else {}
     except (TypeError, ValueError):
         lab = {}
-    return {str(v): str(lab.get(str(v), v)) for v in ds["variant"].values}
+    # user text is shown as plain text: '$' would start matplotlib math text
+    return {str(v): str(lab.get(str(v), v)).replace("$", r"\$") for v in ds["variant"].values}
 
 
 def _diverged_at(ds: xr.Dataset, variant: str) -> float | None:
@@ -573,7 +576,8 @@ def save_figures(ds: xr.Dataset, outdir: str | Path, *, dpi: int = DPI) -> list[
     for name, build in _specs(ds):
         fig = build()
         path = out / name
-        fig.savefig(path, dpi=dpi)
+        with atomic_path(path) as tmp:  # an interrupted save leaves no truncated PNG
+            fig.savefig(tmp, dpi=dpi, format="png")
         fig.clear()
         paths.append(path)
     return paths

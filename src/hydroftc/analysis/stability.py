@@ -626,7 +626,7 @@ def format_report(result: Mapping) -> str:
         f"worst of {len(result['poses'])} pose(s); K_e = {s['K_e']:g} N/m, "
         f"nrm = {tuple(round(v, 4) for v in s['nrm'])}:"
     ]
-    for mode in ("free", "contact"):
+    for mode in [m for m in ("free", "contact") if m in result["eso"]]:  # no wall: free only
         out += _eso_words(mode, result["eso"][mode], n)
     leak = result["leakage_eso"]
     out.append("Leakage ESO (17):")
@@ -645,7 +645,7 @@ def format_report(result: Mapping) -> str:
         f"eigenvalues {eig} 1/s."
     )
     out.append("Observability of the faults (linearised fault-augmented plant):")
-    for mode in ("free", "contact"):
+    for mode in [m for m in ("free", "contact") if m in result["observability"]]:
         o = result["observability"][mode]
         q = ", ".join(f"{np.degrees(v):.1f}" for v in o["q"])
         verdict = "observable" if o["observable"] else "NOT observable"

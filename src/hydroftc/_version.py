@@ -1,0 +1,3 @@
+"""The package version (single source: pyproject reads it from here)."""
+
+__version__ = "0.1.0"
