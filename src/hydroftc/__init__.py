@@ -4,8 +4,9 @@ Reproduces and extends Truong et al., "A Robust Observer for Sensor Faults Estim
 n-DOF Manipulator in Constrained Framework Environment" (IEEE Access).
 """
 
+from ._version import __version__ as __version__
 from .scenario import Scenario as Scenario
 from .scenario import load_scenario as load_scenario
 from .simulate.runner import simulate as simulate
 
-__all__ = ["Scenario", "load_scenario", "simulate"]
+__all__ = ["Scenario", "__version__", "load_scenario", "simulate"]

@@ -148,7 +148,8 @@ def run(ctx: typer.Context, scenario: str,
         code = _run(scenario, out, dt, t_end, variant, no_plots, report, quiet,
                     max_output_gib, max_run_hours, _command_line(ctx))
     except KeyboardInterrupt:
-        typer.echo("interrupted before any row was simulated; nothing written", err=True)
+        typer.echo("interrupted; the output folder holds no finished run (no metrics.json; "
+                   "files are written atomically)", err=True)
         raise typer.Exit(EXIT_INTERRUPTED) from None
     if code:
         raise typer.Exit(code)
