@@ -95,10 +95,10 @@ def test_progress_goes_to_stderr_when_not_a_terminal_and_quiet_silences_it(varia
     assert q.exit_code == 0 and "%" not in q.stderr
 
 
-def test_first_run_announces_the_compile(monkeypatch, tmp_path):
+def test_first_run_announces_the_compile(variant_run, monkeypatch, tmp_path):
     import hydroftc.outputs as outputs
 
-    assert outputs.kernel_is_cached()  # the module fixture ran the kernel already
+    assert outputs.kernel_is_cached()  # variant_run has compiled (or loaded) the kernel
     monkeypatch.setattr(outputs, "kernel_is_cached", lambda: False)
     res = _invoke("run", "case1", "--t-end", "0.05", "--no-plots", "--variant", "no_ftc",
                   "--out", tmp_path / "c")

@@ -131,3 +131,16 @@ def test_unreadable_files_are_one_line_scenario_errors(tmp_path):
     # a UTF-8 BOM is fine
     sc = load_scenario(_write(tmp_path, "bom.toml", b"\xef\xbb\xbf" + toml.encode()))
     assert isinstance(sc, Scenario) and sc.name == "case1"
+
+
+def test_odd_extra_keys_are_named_quoted(case1):
+    from hydroftc.scenario import parse_scenario
+
+    data = case1.model_dump(by_alias=True)
+    data[" "] = 1
+    with pytest.raises(ScenarioError, match=r"^' ': Extra inputs"):
+        parse_scenario(data)
+    data.pop(" ")
+    data["observer"]["a.b"] = 1
+    with pytest.raises(ScenarioError, match=r"^observer\.'a\.b': Extra inputs"):
+        parse_scenario(data)

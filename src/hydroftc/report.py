@@ -129,9 +129,9 @@ def _traces_for(ds, signals: list[tuple[str, str, float, str]], index_dim: str |
 
 def _fig(title: str, ylabel: str, traces: list[dict]) -> dict:
     return {"data": traces, "layout": {
-        "title": {"text": html.escape(title)}, "height": 380,
+        "title": {"text": html.escape(title)}, "height": 420,
         "xaxis": {"title": {"text": "time [s]"}}, "yaxis": {"title": {"text": ylabel}},
-        "legend": {"orientation": "h", "y": -0.3}, "margin": {"t": 50, "b": 60},
+        "legend": {"font": {"size": 10}}, "margin": {"t": 50, "b": 50},
         "hovermode": "closest"}}
 
 

@@ -9,6 +9,7 @@ the schema; `check` adds the checks that need the arm (joint indices, reach, joi
 from __future__ import annotations
 
 import difflib
+import re
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -297,7 +298,9 @@ def _set_path(data: dict, key: str, value) -> None:
 
 def _format(err: ValidationError) -> str:
     e = err.errors()[0]
-    loc = ".".join(str(p) for p in e["loc"]) or "scenario"
+    # a key that is not a plain name (blank, dotted, odd characters) is shown quoted
+    loc = ".".join(str(p) if re.fullmatch(r"[\w\-]+", str(p)) else repr(str(p))
+                   for p in e["loc"]) or "scenario"
     msg = e["msg"].removeprefix("Value error, ")
     if e["type"] == "string_pattern_mismatch" and loc == "name":
         msg = ("must be an identifier (letters, digits, '_' and '-', starting with a letter "
