@@ -235,3 +235,32 @@ def test_an_interrupted_write_leaves_no_file(tmp_path):
         raise KeyboardInterrupt
     assert (tmp_path / "metrics.json").read_text() == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["metrics.json"]
+
+
+def test_simulate_api_stops_at_ctrl_c_and_keeps_the_rows(variant_run, monkeypatch):
+    """Through the Python API: KeyboardInterrupt between kernel chunks ends the run; the
+    variant that was running keeps its rows, marked interrupted; later variants are not run."""
+    import numpy as np
+
+    from hydroftc.simulate import kernel as K
+    from hydroftc.simulate.runner import simulate
+
+    real = K.run_kernel
+    calls = {"n": 0}
+
+    def interrupted_kernel(inp, buf, step0, step1, row0):
+        calls["n"] += 1
+        if calls["n"] == 12:  # the compile call, then 10 chunks, then Ctrl-C
+            raise KeyboardInterrupt
+        return real(inp, buf, step0, step1, row0)
+
+    monkeypatch.setattr(K, "run_kernel", interrupted_kernel)
+    ds = simulate("case1", t_end=0.05)
+    st = json.loads(ds.attrs["status"])
+    assert list(st) == ["no_ftc"] and st["no_ftc"]["status"] == "interrupted"
+    t_int = st["no_ftc"]["time"]
+    q = ds.q.sel(variant="no_ftc").values
+    t = ds.time.values
+    assert 0 < t_int < 0.05
+    assert np.isfinite(q[t <= t_int + 1e-12]).all()
+    assert np.isnan(q[t > t_int + 1e-9]).all()

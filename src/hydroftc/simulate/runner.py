@@ -360,4 +360,6 @@ def simulate(scenario: Scenario | str, *, dt: float | None = None, t_end: float 
     for name in setup.inputs:
         cb = (lambda f, _n=name: progress(_n, f)) if progress is not None else None
         results[name] = run_variant(setup, name, cb)
+        if results[name]["status"] == "interrupted":  # Ctrl-C: keep what ran, stop there
+            break
     return to_dataset(setup, results)
