@@ -142,6 +142,7 @@ def test_limits_are_configurable(tmp_path):
     res = _invoke("run", "case1", "--t-end", "0.05", "--max-output-gib", "1e-6",
                   "--out", tmp_path)
     _one_line_error(res, "too large", "1e-06 GiB")
+    _one_line_error(_invoke("run", "case1", "--max-run-hours", "-1"), "--max-run-hours")
 
 
 def test_a_label_matplotlib_cannot_parse_is_plotted_as_text(tmp_path):

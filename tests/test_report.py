@@ -93,6 +93,13 @@ def test_report_is_self_contained(run_dir):
 def test_report_of_a_folder_without_results_is_exit_2(tmp_path):
     res = CliRunner().invoke(app, ["report", str(tmp_path)])
     assert res.exit_code == 2 and "not a run, sweep or benchmark folder" in res.stderr
+    (tmp_path / "results.nc").write_bytes(b"\x89HDF\r\n\x1a\n truncated")
+    res = CliRunner().invoke(app, ["report", str(tmp_path)])
+    assert res.exit_code == 2 and "no metrics.json (an unfinished run)" in res.stderr
+    (tmp_path / "metrics.json").write_text("{}")
+    res = CliRunner().invoke(app, ["report", str(tmp_path)])
+    assert res.exit_code == 2 and "results.nc cannot be read" in res.stderr
+    assert not (tmp_path / "report.html").exists()
 
 
 def _browser():

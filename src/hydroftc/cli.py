@@ -189,6 +189,9 @@ def _run(scenario, out, dt, t_end, variant, no_plots, report, quiet, max_output_
     )
     from .simulate.runner import build_setup, run_variant, to_dataset
 
+    for opt, v in (("--max-output-gib", max_output_gib), ("--max-run-hours", max_run_hours)):
+        if not v > 0:
+            _fail(f"{opt}: must be > 0, got {v:g}")
     sc = _load(scenario)
     try:
         if dt is not None or t_end is not None:

@@ -348,10 +348,16 @@ def write_report(out_dir: str | Path, *, ds=None, metrics: dict | None = None) -
         if metrics is None and not (out / "metrics.json").exists():
             raise ReportError(f"OUT_DIR: {str(out)!r} has results.nc but no metrics.json "
                               "(an unfinished run)")
-        ds = xr.load_dataset(out / "results.nc", engine="h5netcdf")
+        try:
+            ds = xr.load_dataset(out / "results.nc", engine="h5netcdf")
+        except (OSError, ValueError) as err:
+            raise ReportError(f"OUT_DIR: results.nc cannot be read ({err})") from None
     if ds is not None:
         if metrics is None:
-            metrics = json.loads((out / "metrics.json").read_text())
+            try:
+                metrics = json.loads((out / "metrics.json").read_text())
+            except (OSError, ValueError) as err:
+                raise ReportError(f"OUT_DIR: metrics.json cannot be read ({err})") from None
         prov = metrics.get("provenance") or {}
         try:
             prov_full = json.loads(ds.attrs.get("provenance", "{}"))
