@@ -61,6 +61,7 @@ def test_run_writes_status_provenance_and_warnings(variant_run):
     assert cmd[cmd.index("--t-end") + 1] == "0.05" and "--no-plots" in cmd
     assert p["libraries"]["numpy"] and p["python"] and p["platform"]
     assert "git_commit" in p
+    assert tomllib.loads(p["scenario_toml"])["time"]["t_end"] == 0.05
     ds = xr.open_dataset(out / "results.nc", engine="h5netcdf")
     try:
         prov = json.loads(ds.attrs["provenance"])

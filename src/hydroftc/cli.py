@@ -255,7 +255,7 @@ def _run(scenario, out, dt, t_end, variant, no_plots, report, quiet, max_output_
         metrics["interrupted"] = {"variant": interrupted[0], "time_s": interrupted[1],
                                   "not_run": [v for v in setup.inputs if v not in results]}
     metrics["warnings"] = warnings
-    metrics["provenance"] = {k: v for k, v in prov.items() if k != "scenario_toml"}
+    metrics["provenance"] = prov  # with the resolved scenario (TOML text)
     if not no_plots and not interrupted:
         from .plots import save_figures
 

@@ -313,7 +313,7 @@ Promise.all(Object.entries(FIGS).map(([id, fig]) =>
 
 
 def _page(title: str, subtitle: str, sections: list[str], figs: list[tuple[str, dict]],
-          variants: list[str]) -> str:
+          variants: list[str], tail: list[str] | None = None) -> str:
     from plotly.offline import get_plotlyjs
 
     toggles = ""
@@ -322,7 +322,8 @@ def _page(title: str, subtitle: str, sections: list[str], figs: list[tuple[str, 
             f'<label><input type="checkbox" value="{html.escape(v)}" checked> '
             f"{html.escape(v)}</label>" for v in variants) + "</div>")
     divs = "".join(f'<div class="fig" id="{html.escape(i)}"></div>' for i, _ in figs)
-    body = "\n".join(sections) + toggles + f'<h2>Figures</h2><div id="figures">{divs}</div>'
+    body = ("\n".join(sections) + toggles + f'<h2>Figures</h2><div id="figures">{divs}</div>'
+            + "".join(tail or []))
     figs_json = json.dumps(dict(figs), allow_nan=False).replace("</", "<\\/")
     return PAGE.format(title=html.escape(title), subtitle=subtitle, body=body,
                        plotly_js=get_plotlyjs(), figs_json=figs_json)
@@ -358,7 +359,8 @@ def write_report(out_dir: str | Path, *, ds=None, metrics: dict | None = None) -
                 metrics = json.loads((out / "metrics.json").read_text())
             except (OSError, ValueError) as err:
                 raise ReportError(f"OUT_DIR: metrics.json cannot be read ({err})") from None
-        prov = metrics.get("provenance") or {}
+        prov = {k: v for k, v in (metrics.get("provenance") or {}).items()
+                if k != "scenario_toml"}  # the scenario has its own section
         try:
             prov_full = json.loads(ds.attrs.get("provenance", "{}"))
         except (TypeError, ValueError):
@@ -383,8 +385,7 @@ def write_report(out_dir: str | Path, *, ds=None, metrics: dict | None = None) -
         subtitle = (f"status <b>{html.escape(str(metrics.get('status')))}</b>, dt "
                     f"{metrics.get('dt')} s, t_end {metrics.get('t_end')} s")
         page = _page(f"hydroftc report: {metrics.get('scenario', out.name)}", subtitle,
-                     sections, figs, variants)
-        page = page.replace("</body>", "".join(tail) + "</body>", 1)
+                     sections, figs, variants, tail)
     else:
         runs = _collect_runs(out)
         if not runs:
