@@ -40,7 +40,14 @@ from ..model.environment import Wall
 from ..model.hydraulics import actuator_table
 from ..model.library import RobotModel, get_model
 from ..model.plant import make_plant_work, state_slices
-from ..scenario import Scenario, ScenarioError, is_oracle, load_scenario, resolved_model_state
+from ..scenario import (
+    Scenario,
+    ScenarioError,
+    check_indices,
+    is_oracle,
+    load_scenario,
+    resolved_model_state,
+)
 from . import kernel as K
 from . import signals as S
 
@@ -107,7 +114,7 @@ def _wall(sc: Scenario, *, plant: bool) -> Wall:
                 damping=e.damping_N_s_per_m, friction=e.friction, enabled=e.enabled)
 
 
-def _rescaled_time(sc: Scenario, dt: float | None, t_end: float | None) -> Scenario:
+def with_time(sc: Scenario, *, dt: float | None = None, t_end: float | None = None) -> Scenario:
     """`sc` with a new plant step and/or horizon. A new ``dt`` keeps the scenario's control
     and output periods (``dt * ctrl_every``, ``dt * save_every``): the step is a numerical
     setting, the controller's sampling period a property of the system studied, so a
@@ -187,7 +194,7 @@ class SimulationSetup:
 
 def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = None,
                 variant: str | None = None) -> SimulationSetup:
-    sc = _rescaled_time(sc, dt, t_end)
+    sc = with_time(sc, dt=dt, t_end=t_end)
     if variant is not None and variant not in sc.variants:
         raise ScenarioError(f"variant: {variant!r} is not one of {sorted(sc.variants)}")
     mm = sc.model_mismatch
@@ -195,6 +202,7 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
     plant = get_model(sc.arm, mass_scale=mm.mass_scale, leakage_scale=mm.leakage_scale,
                       bulk_modulus_scale=mm.bulk_modulus_scale)
     n = model.arm.n
+    check_indices(sc, n)  # every path into the kernel: a bad index would write out of bounds
     t = sc.time
     n_steps = int(round(t.t_end / t.dt))
     h = t.dt * t.ctrl_every
@@ -305,7 +313,11 @@ def _state_name(setup: SimulationSetup, index: int) -> str:
 
 def run_variant(setup: SimulationSetup, name: str,
                 progress: Callable[[float], None] | None = None) -> dict:
-    """Run one variant; returns buffers' output rows, status and wall time."""
+    """Run one variant; returns buffers' output rows, status and wall time.
+
+    Ctrl-C (KeyboardInterrupt) between kernel chunks returns the rows simulated so far
+    with status ``"interrupted"`` and the time reached in ``time``.
+    """
     inp = setup.inputs[name]
     buf = _buffers(setup, inp)
     K.run_kernel(inp, buf, 0, 0, 0)  # compile (or load the cache) outside the timing
@@ -315,15 +327,21 @@ def run_variant(setup: SimulationSetup, name: str,
     row = 0
     wall = 0.0
     step = 0
-    while step <= setup.n_steps:
-        t0 = _time.perf_counter()
-        row = K.run_kernel(inp, buf, step, step + chunk, row)
-        wall += _time.perf_counter() - t0
-        step += chunk
-        if progress is not None:
-            progress(min(1.0, step / max(setup.n_steps, 1)))
-        if buf.status[0] != K.ST_OK:
-            break
+    try:
+        while step <= setup.n_steps:
+            t0 = _time.perf_counter()
+            row = K.run_kernel(inp, buf, step, step + chunk, row)
+            wall += _time.perf_counter() - t0
+            step += chunk
+            if progress is not None:
+                progress(min(1.0, step / max(setup.n_steps, 1)))
+            if buf.status[0] != K.ST_OK:
+                break
+    except KeyboardInterrupt:
+        t_int = max(row - 1, 0) * float(inp.settings[K.R_DT]) * int(inp.config[K.C_SAVE_EVERY])
+        return {"out": buf.out[:max(row, 1)], "rows": row, "status": "interrupted",
+                "message": f"interrupted at t = {t_int:.6g} s", "time": t_int,
+                "wall_time_s": wall}
     code = int(buf.status[0])
     if code == K.ST_OK:
         message = "completed"
@@ -386,4 +404,6 @@ def simulate(scenario: Scenario | str, *, dt: float | None = None, t_end: float 
     for name in setup.inputs:
         cb = (lambda f, _n=name: progress(_n, f)) if progress is not None else None
         results[name] = run_variant(setup, name, cb)
+        if results[name]["status"] == "interrupted":  # Ctrl-C: keep what ran, stop there
+            break
     return to_dataset(setup, results)
