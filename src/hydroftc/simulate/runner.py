@@ -114,11 +114,13 @@ def _wall(sc: Scenario, *, plant: bool) -> Wall:
                 damping=e.damping_N_s_per_m, friction=e.friction, enabled=e.enabled)
 
 
-def with_time(sc: Scenario, *, dt: float | None = None, t_end: float | None = None) -> Scenario:
+def with_time(sc: Scenario, *, dt: float | None = None, t_end: float | None = None,
+              arm_checks: bool = True) -> Scenario:
     """`sc` with a new plant step and/or horizon. A new ``dt`` keeps the scenario's control
     and output periods (``dt * ctrl_every``, ``dt * save_every``): the step is a numerical
     setting, the controller's sampling period a property of the system studied, so a
-    convergence study in dt changes only the integration error."""
+    convergence study in dt changes only the integration error. ``arm_checks``: see
+    `Scenario.replace` (`build_setup` leaves them to whoever built the scenario)."""
     t = sc.time
     changes: dict = {}
     if t_end is not None:
@@ -134,7 +136,7 @@ def with_time(sc: Scenario, *, dt: float | None = None, t_end: float | None = No
                     f"{period:g} s (dt * {field} of the scenario); choose dt = period / k")
             counts[f"time.{field}"] = k
         changes.update({"time.dt": dt, **counts})
-    return sc.replace(**changes) if changes else sc
+    return sc.replace(arm_checks=arm_checks, **changes) if changes else sc
 
 
 def initial_state(model: RobotModel, q0: np.ndarray) -> np.ndarray:
@@ -194,7 +196,7 @@ class SimulationSetup:
 
 def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = None,
                 variant: str | None = None) -> SimulationSetup:
-    sc = with_time(sc, dt=dt, t_end=t_end)
+    sc = with_time(sc, dt=dt, t_end=t_end, arm_checks=False)
     if variant is not None and variant not in sc.variants:
         raise ScenarioError(f"variant: {variant!r} is not one of {sorted(sc.variants)}")
     mm = sc.model_mismatch
