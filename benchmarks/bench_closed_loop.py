@@ -43,8 +43,10 @@ def generic(n: int, steps: int = 200_000) -> float:
     from hydroftc.scenario import JointTrajectory
 
     sc = load_scenario("case1")
-    orig = library._MODELS.copy()
-    library._MODELS["paper-3dof"] = lambda **kw: model  # same scenario machinery, n joints
+    from hydroftc.model import machines
+
+    orig = machines._MODELS.copy()
+    machines._MODELS["paper-3dof"] = lambda: model  # same scenario machinery, n joints
     try:
         joints = [JointTrajectory(kind="sinusoid", offset_deg=45.0 if i == 0 else 10.0,
                                   amplitude_deg=10.0, frequency_hz=0.2) for i in range(n)]
@@ -53,8 +55,8 @@ def generic(n: int, steps: int = 200_000) -> float:
         setup = build_setup(sc, t_end=steps * 1e-5, variant="ftc_paper")
         r = run_variant(setup, "ftc_paper")
     finally:
-        library._MODELS.clear()
-        library._MODELS.update(orig)
+        machines._MODELS.clear()
+        machines._MODELS.update(orig)
     us = r["wall_time_s"] / setup.n_steps * 1e6
     print(f"generic n={n}: {us:.3f} us/step (status {r['status']})")
     return us

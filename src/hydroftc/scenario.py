@@ -14,14 +14,46 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    ValidationError,
+    model_validator,
+)
 
-__all__ = ["Scenario", "ScenarioError", "check", "is_oracle", "list_scenarios",
-           "load_scenario", "resolved_model_state"]
+from .model.machines import ArmSpec, UrdfArmSpec
+
+__all__ = ["Scenario", "ScenarioError", "arm_model", "check", "fault_joint", "is_oracle",
+           "list_scenarios", "load_scenario", "per_joint", "resolve_arm", "resolved_model_state"]
 
 Pos = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
+# a per-joint gain: one value for every joint, or a list of n values (joint order of the
+# arm's joint_names; the length is checked against the arm in `check`)
+Gain = Pos | Annotated[list[Pos], Field(min_length=1)]
+PER_JOINT_GAINS = {"controller": ("lambda", "k1", "eta1", "k2", "eta2", "gamma_delta"),
+                   "observer": ("alpha1", "alpha2", "eta_f1", "alpha3")}
+
+
+def _arm_kind(v) -> str:
+    if isinstance(v, str):
+        return "name"
+    if isinstance(v, UrdfArmSpec) or (isinstance(v, dict) and "urdf" in v):
+        return "urdf"
+    return "table"
+
+
+# the machine: a bundled name (`hydroftc.model.machines.list_models`), an inline table
+# (`ArmSpec`) or a URDF chain with its actuators (`UrdfArmSpec`); a path to a machine TOML
+# file is read by `load_scenario` (relative to the scenario file) and inlined
+ArmField = Annotated[
+    Annotated[str, Tag("name")] | Annotated[ArmSpec, Tag("table")]
+    | Annotated[UrdfArmSpec, Tag("urdf")],
+    Discriminator(_arm_kind)]
 
 
 class ScenarioError(ValueError):
@@ -127,13 +159,16 @@ class Environment(_Model):
 
 
 class Fault(_Model):
-    """One sensor fault. ``channel``: the joint index (0 = first active joint) for encoder
-    and pressure faults, the axis 0..2 for the force sensor; pressure faults also name the
-    ``chamber`` (1: head side A1, 2: rod side A2). Magnitudes: deg (encoder), N (force),
-    Pa (pressure); drift rates per second."""
+    """One sensor fault. Encoder and pressure faults name their joint by exactly one of
+    ``channel`` (the joint index, 0 = the first ACTIVE joint) or ``joint`` (its name in the
+    arm's ``joint_names``: the paper arm's first active joint is ``"joint2"``); force faults
+    give ``channel`` = the axis 0..2. Pressure faults also name the ``chamber`` (1: head side
+    A1, 2: rod side A2). Magnitudes: deg (encoder), N (force), Pa (pressure); drift rates
+    per second."""
 
     sensor: Literal["encoder", "force", "pressure"]
-    channel: Annotated[int, Field(ge=0)]
+    channel: Annotated[int, Field(ge=0)] | None = None
+    joint: str | None = None
     chamber: Literal[1, 2] | None = None
     kind: Literal["step", "ramp", "sinusoid", "drift", "intermittent"] = "step"
     onset_s: NonNeg = 0.0
@@ -148,6 +183,11 @@ class Fault(_Model):
 
     @model_validator(mode="after")
     def _params(self):
+        if self.sensor == "force" and (self.channel is None or self.joint is not None):
+            raise ValueError("a force fault needs channel (the axis 0, 1 or 2) and no joint")
+        if self.sensor != "force" and (self.channel is None) == (self.joint is None):
+            raise ValueError(f"an {self.sensor} fault needs exactly one of channel (joint "
+                             "index) and joint (joint name)")
         if self.sensor == "force" and self.channel > 2:
             raise ValueError("channel of a force fault is an axis: 0, 1 or 2")
         if (self.sensor == "pressure") != (self.chamber is not None):
@@ -187,15 +227,15 @@ class EstimatorAssumptions(_Model):
 
 class Observer(_Model):
     sigma1: Pos = 0.1
-    alpha1: Pos = 2.0
-    alpha2: Pos = 2.0
-    eta_f1: Pos = 4.0
+    alpha1: Gain = 2.0
+    alpha2: Gain = 2.0
+    eta_f1: Gain = 4.0
     eta_f2: Pos = 200.0
     eta_f3: NonNeg = 0.0  # 0: (13) without the sign term of (38)
     # state at which the paper ESO's model terms are evaluated; "true" (what (13) writes)
     # reads the plant's true x1, x2, only possible in simulation: an oracle (is_oracle)
     model_state: Literal["true", "measured", "estimated"] = "measured"
-    alpha3: Pos = 1.0
+    alpha3: Gain = 1.0
     sigma2: Pos = 0.01
     levant_lipschitz: Pos = 20.0
     levant_order: Annotated[int, Field(ge=1, le=5)] = 2
@@ -219,13 +259,13 @@ class Ekf(_Model):
 
 
 class Controller(_Model):
-    lam: Pos = Field(1000.0, alias="lambda")
-    k1: Pos = 120.0
-    eta1: Pos = 0.5
+    lam: Gain = Field(1000.0, alias="lambda")
+    k1: Gain = 120.0
+    eta1: Gain = 0.5
     delta: Pos = 1e-4
-    k2: Pos = 120.0
-    eta2: Pos = 0.5
-    gamma_delta: Pos = 1.0
+    k2: Gain = 120.0
+    eta2: Gain = 0.5
+    gamma_delta: Gain = 1.0
     x3d_dot: Literal["difference", "none"] = "difference"
     x3d_filter_tau_s: NonNeg = 0.0
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
@@ -273,7 +313,7 @@ def is_oracle(variant: Variant, observer: Observer) -> bool:
 class Scenario(_Model):
     name: str
     description: str = ""
-    arm: Literal["paper-3dof"] = "paper-3dof"
+    arm: ArmField = "paper-3dof"
     time: TimeSettings = TimeSettings()
     model_mismatch: ModelMismatch = ModelMismatch()
     trajectory: Trajectory
@@ -308,7 +348,10 @@ class Scenario(_Model):
 
 def _format(err: ValidationError) -> str:
     e = err.errors()[0]
-    loc = ".".join(str(p) for p in e["loc"]) or "scenario"
+    parts = list(e["loc"])
+    if len(parts) > 1 and parts[0] == "arm" and parts[1] in ("name", "table", "urdf"):
+        del parts[1]  # the discriminator's tag is no field
+    loc = ".".join(str(p) for p in parts) or "scenario"
     msg = e["msg"].removeprefix("Value error, ")
     return f"{loc}: {msg}"
 
@@ -347,22 +390,80 @@ def load_scenario(path_or_name: str | Path) -> Scenario:
             data = tomllib.load(fh)
     except tomllib.TOMLDecodeError as err:
         raise ScenarioError(f"scenario: not valid TOML ({err})") from None
+    resolve_arm(data, path.parent)
     scenario = parse_scenario(data)
     check(scenario)
     return scenario
 
 
-def check(sc: Scenario) -> None:
-    """Checks that need the arm: joint counts and indices, joint range, reach."""
-    from .model.library import get_model
+def resolve_arm(data: dict, base_dir: Path) -> None:
+    """Inline the machine of ``data["arm"]`` when it is a path to a machine TOML file
+    (relative to ``base_dir``, the scenario's folder), and make a URDF path absolute, so
+    that the resolved scenario is self-contained. Bundled names stay names."""
+    from .model.machines import list_models, load_machine_file
 
-    model = get_model(sc.arm)
+    arm = data.get("arm")
+    if isinstance(arm, str) and arm not in list_models():
+        p = Path(arm) if Path(arm).is_absolute() else base_dir / arm
+        if not p.is_file():
+            raise ScenarioError(f"arm: {arm!r} is no bundled machine ({', '.join(list_models())})"
+                                f" and no machine file (looked for {str(p)!r})")
+        try:
+            table = load_machine_file(p)
+        except ValueError as err:
+            raise ScenarioError(f"arm: {err}") from None
+        table.setdefault("name", p.stem)
+        data["arm"] = table
+    elif isinstance(arm, dict) and isinstance(arm.get("urdf"), str) \
+            and not Path(arm["urdf"]).is_absolute():
+        data["arm"] = {**arm, "urdf": str((base_dir / arm["urdf"]).resolve())}
+
+
+def per_joint(value: float | list[float], n: int) -> np.ndarray:
+    """A per-joint gain as an array (n,): a scalar repeated, or the list as it is."""
+    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    return np.full(n, float(arr[0])) if np.ndim(value) == 0 else arr
+
+
+def fault_joint(f: Fault, joint_names: tuple[str, ...] | list[str]) -> int:
+    """The joint index of an encoder or pressure fault (its ``channel`` or ``joint``)."""
+    if f.joint is not None:
+        return list(joint_names).index(f.joint)
+    return int(f.channel)
+
+
+def arm_model(sc: Scenario):
+    """The nominal `RobotModel` of the scenario's arm; errors as `ScenarioError` ``arm...``."""
+    from .model.machines import get_model
+
+    try:
+        return get_model(sc.arm)
+    except ValueError as err:
+        msg = str(err)
+        raise ScenarioError(msg if msg.startswith("arm") else f"arm.{msg}") from None
+
+
+def check(sc: Scenario) -> None:
+    """Checks that need the arm: joint counts, indices and names, per-joint gain lengths,
+    joint range, reach."""
+    model = arm_model(sc)
     n = model.arm.n
+    for section, names in PER_JOINT_GAINS.items():
+        for name in names:
+            v = getattr(getattr(sc, section), "lam" if name == "lambda" else name)
+            if isinstance(v, list) and len(v) != n:
+                raise ScenarioError(f"{section}.{name}: {len(v)} values for an arm with {n} "
+                                    f"active joints {list(model.joint_names)} (give one value "
+                                    "or one per joint)")
     if sc.trajectory.mode == "joint" and len(sc.trajectory.joint) != n:
         raise ScenarioError(f"trajectory.joint: {len(sc.trajectory.joint)} entries for an arm "
                             f"with {n} active joints")
     for k, f in enumerate(sc.faults):
-        if f.sensor in ("encoder", "pressure") and f.channel >= n:
+        if f.joint is not None and f.joint not in model.joint_names:
+            raise ScenarioError(f"faults.{k}.joint: {f.joint!r} is not a joint of arm "
+                                f"{model.name!r} (joints: {', '.join(model.joint_names)}; "
+                                "index 0 is the first active joint)")
+        if f.sensor in ("encoder", "pressure") and f.channel is not None and f.channel >= n:
             raise ScenarioError(f"faults.{k}.channel: joint {f.channel} does not exist "
                                 f"(the arm has {n} active joints: 0..{n - 1})")
     if sc.trajectory.mode == "joint":
@@ -398,4 +499,4 @@ def check(sc: Scenario) -> None:
             raise ScenarioError(
                 f"trajectory.task: the path point {np.round(X[k], 3).tolist()} m at "
                 f"t = {ts[k]:.2f} s is {dist[k]:.3f} m from the shoulder, beyond the reach "
-                f"{reach:.3f} m of arm {sc.arm!r}")
+                f"{reach:.3f} m of arm {model.name!r}")

@@ -38,7 +38,10 @@ def _pos(name, v, n):
 
 @dataclass(frozen=True)
 class FbsmcGains:
-    """Section V-A gains by default: lambda = 1000, K1 = K2 = 120, eta1 = eta2 = 0.5."""
+    """Section V-A gains by default: lambda = 1000, K1 = K2 = 120, eta1 = eta2 = 0.5.
+
+    Every gain but ``delta`` (the boundary layer of tanh) is per joint: a scalar for all
+    joints or an array (n,); ``gamma_delta`` is the adaptive law's gain of (29)."""
 
     n: int
     lam: np.ndarray = field(default_factory=lambda: np.array(1000.0))
@@ -47,25 +50,25 @@ class FbsmcGains:
     delta: float = 1e-4
     k2: np.ndarray = field(default_factory=lambda: np.array(120.0))
     eta2: np.ndarray = field(default_factory=lambda: np.array(0.5))
-    gamma_delta: float = 1.0
+    gamma_delta: np.ndarray = field(default_factory=lambda: np.array(1.0))
     x3d_dot: str = "difference"
     x3d_filter_tau: float = 0.0
 
     def __post_init__(self):
-        for name in ("lam", "k1", "eta1", "k2", "eta2"):
+        for name in ("lam", "k1", "eta1", "k2", "eta2", "gamma_delta"):
             object.__setattr__(self, name, _pos(name, getattr(self, name), self.n))
-        for name in ("delta", "gamma_delta"):
-            v = float(getattr(self, name))
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"{name}: must be positive and finite")
+        v = float(self.delta)
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError("delta: must be positive and finite")
         if self.x3d_dot not in X3D_DOT_METHODS:
             raise ValueError(f"x3d_dot: one of {sorted(X3D_DOT_METHODS)}")
         if not (np.isfinite(self.x3d_filter_tau) and self.x3d_filter_tau >= 0):
             raise ValueError("x3d_filter_tau: must be >= 0")
 
     def array(self) -> np.ndarray:
-        """(n, 5) per-joint [lam, k1, eta1, k2, eta2]."""
-        return np.stack([self.lam, self.k1, self.eta1, self.k2, self.eta2], axis=1)
+        """(n, 6) per-joint [lam, k1, eta1, k2, eta2, gamma_delta]."""
+        return np.stack([self.lam, self.k1, self.eta1, self.k2, self.eta2, self.gamma_delta],
+                        axis=1)
 
 
 @jit

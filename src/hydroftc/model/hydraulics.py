@@ -10,6 +10,8 @@ Geometry ``x_a(q)`` and ``dx_a/dq`` (the paper's ``J_a``, ref. [12]):
   pivot on the driven link at ``r2``; ``phi`` is the angle between the two pivot rays at
   ``q = 0``: ``L(q) = sqrt(r1^2 + r2^2 - 2 r1 r2 cos(q + phi))``, ``x_a = L - L_retracted``,
   ``dx_a/dq = r1 r2 sin(q + phi) / L``. Areas in m^2 (head ``A1``, rod side ``A2``).
+  ``L_retracted`` defaults to ``|r1 - r2|`` (pivots aligned); `ActuatorSpec.retracted_length`
+  sets it (the machines of `hydroftc.model.machines` put ``x_a = 0`` at the joint's ``q_min``).
 
 Chamber continuity (6), with ``V1 = V10 + A1 x_a`` and ``V2 = V20 - A2 x_a``::
 
@@ -105,6 +107,7 @@ class ActuatorSpec:
     dp_laminar: float = 1.0e3  # Pa, width of the linear region of the orifice law
     p_min: float = 0.0  # Pa, cavitation floor
     p_max: float | None = None  # Pa, relief; default 1.5 P_s
+    retracted_length: float | None = None  # cylinder length at x_a = 0, m; default |r1 - r2|
 
     def row(self) -> np.ndarray:
         r = np.zeros(N_H)
@@ -123,7 +126,9 @@ class ActuatorSpec:
         r[H_PMAX] = 1.5 * self.supply_pressure if self.p_max is None else self.p_max
         r[H_QMIN], r[H_QMAX] = self.q_min, self.q_max
         if self.kind == "cylinder":
-            r[H_LRET] = abs(self.r1 - self.r2)  # fully retracted: pivots aligned
+            # x_a = 0 at the given length; by default where the pivots align
+            r[H_LRET] = (abs(self.r1 - self.r2) if self.retracted_length is None
+                         else self.retracted_length)
         self._check(r)
         return r
 
@@ -139,7 +144,8 @@ class ActuatorSpec:
                 raise ValueError(f"{name}: must be a positive finite number, got {r[col]}")
         for name, col in {"leakage": H_CLEAK, "tank_pressure": H_PT, "p_min": H_PMIN,
                           "q_min": H_QMIN, "q_max": H_QMAX, "q_center": H_QC,
-                          "r1": H_R1, "r2": H_R2, "phi": H_PHI, "p_max": H_PMAX}.items():
+                          "r1": H_R1, "r2": H_R2, "phi": H_PHI, "p_max": H_PMAX,
+                          "retracted_length": H_LRET}.items():
             if not np.isfinite(r[col]):
                 raise ValueError(f"{name}: must be finite, got {r[col]}")
         if r[H_CLEAK] < 0:

@@ -1,4 +1,4 @@
-"""Named manipulator models. ``get_model("paper-3dof")`` is the paper's arm (Tables 1-2).
+"""The paper's arm (Tables 1-2): ``get_model("paper-3dof")``; other machines: `hydroftc.model.machines`.
 
 Paper 3-DOF hydraulic arm, joint 1 locked at 0 (Section V-A), so n = 2 and the arm moves in
 the base X-Z plane. Standard DH, shoulder (joint 2 axis) at the base origin.
@@ -109,16 +109,15 @@ def paper_3dof(*, mass_scale: float = 1.0, leakage_scale: float = 1.0,
     return RobotModel("paper-3dof", arm, acts, ("joint2", "joint3"))
 
 
-_MODELS = {"paper-3dof": paper_3dof}
-
-
 def list_models() -> list[str]:
-    return sorted(_MODELS)
+    """The bundled machines (`hydroftc.model.machines.list_models`)."""
+    from .machines import list_models as _list
+
+    return _list()
 
 
-def get_model(name: str, **scales) -> RobotModel:
-    try:
-        factory = _MODELS[name]
-    except KeyError:
-        raise ValueError(f"arm: unknown model {name!r}; known: {list_models()}") from None
-    return factory(**scales)
+def get_model(name_or_spec, **scales) -> RobotModel:
+    """`hydroftc.model.machines.get_model` (kept here for existing imports)."""
+    from .machines import get_model as _get
+
+    return _get(name_or_spec, **scales)

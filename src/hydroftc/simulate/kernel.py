@@ -95,7 +95,7 @@ class KernelInput(NamedTuple):
     traj_counts: np.ndarray
     faults: np.ndarray
     eso: tuple  # EsoDiscrete
-    fb: np.ndarray  # (n, 5) FBSMC gains
+    fb: np.ndarray  # (n, 6) FBSMC gains (FbsmcGains.array)
     imp: np.ndarray  # (5, 3) impedance gains
     levant_lambdas: np.ndarray
     det: tuple  # DetectorParams
@@ -574,7 +574,7 @@ def run_kernel(inp, buf, step0, step1, row0):
                     - inp.fb[j, 4] * nb_sign(s2v[j]) - dxdq * s1v[j]
                 _, g_j, _, _ = nb_x3_terms(inp.hyd_m, j, q_c[j], qd_c[j], p1, p2, num)
                 buf.u[j] = saturate(num / g_j if g_j > 0.0 else 0.0, inp.hyd_m[j, H_UMAX])
-                delta_hat[j] += -st[R_GAMMA_DELTA] * s1v[j] * h
+                delta_hat[j] += -inp.fb[j, 5] * s1v[j] * h  # (29), per-joint gain
                 # leakage ESO predicts over the coming step with the input just chosen
                 fgu[j] = f_j + nb_valve_x3_rate(inp.hyd_m, j, q_c[j], buf.u[j], p1, p2)
             nb_leakage_step(inp.eso, buf.zl, x3m, fgu)

@@ -38,9 +38,19 @@ from ..faults import fault_row, noise_keys, pressure_channel
 from ..model.arm import joint_damping, make_arm_work
 from ..model.environment import Wall
 from ..model.hydraulics import actuator_table
-from ..model.library import RobotModel, get_model
+from ..model.library import RobotModel
+from ..model.machines import get_model
 from ..model.plant import make_plant_work, state_slices
-from ..scenario import Scenario, ScenarioError, is_oracle, load_scenario, resolved_model_state
+from ..scenario import (
+    Scenario,
+    ScenarioError,
+    arm_model,
+    fault_joint,
+    is_oracle,
+    load_scenario,
+    per_joint,
+    resolved_model_state,
+)
 from . import kernel as K
 from . import signals as S
 
@@ -83,12 +93,14 @@ def reference_channels(sc: Scenario, n: int) -> list[np.ndarray]:
     return chans
 
 
-def _fault_table(sc: Scenario, n: int) -> np.ndarray:
+def _fault_table(sc: Scenario, joint_names: tuple[str, ...]) -> np.ndarray:
     rows = []
+    n = len(joint_names)
     for f in sc.faults:
         scale = np.deg2rad(1.0) if f.sensor == "encoder" else 1.0
-        channel = pressure_channel(f.channel, f.chamber, n) if f.sensor == "pressure" \
-            else f.channel
+        channel = f.channel if f.sensor == "force" else fault_joint(f, joint_names)
+        if f.sensor == "pressure":
+            channel = pressure_channel(channel, f.chamber, n)
         rows.append(fault_row(
             f.sensor, channel, f.kind, f.onset_s, f.magnitude * scale,
             duration=f.duration_s, frequency=f.frequency_hz, rate=f.magnitude * scale,
@@ -191,8 +203,8 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
     if variant is not None and variant not in sc.variants:
         raise ScenarioError(f"variant: {variant!r} is not one of {sorted(sc.variants)}")
     mm = sc.model_mismatch
-    model = get_model(sc.arm)
-    plant = get_model(sc.arm, mass_scale=mm.mass_scale, leakage_scale=mm.leakage_scale,
+    model = arm_model(sc)
+    plant = get_model(model, mass_scale=mm.mass_scale, leakage_scale=mm.leakage_scale,
                       bulk_modulus_scale=mm.bulk_modulus_scale)
     n = model.arm.n
     t = sc.time
@@ -207,12 +219,14 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
 
         x0[n:2 * n] = [evaluate(c, 0.0)[0, 1] for c in chans[:n]]
     ob = sc.observer
-    eso_g = EsoGains(n, ob.sigma1, ob.alpha1, ob.alpha2, ob.eta_f1, ob.eta_f2,
+    eso_g = EsoGains(n, ob.sigma1, per_joint(ob.alpha1, n), per_joint(ob.alpha2, n),
+                     per_joint(ob.eta_f1, n), ob.eta_f2,
                      None if ob.eta_f3 == 0 else np.full(3, ob.eta_f3))
-    leak_g = LeakageGains(n, ob.alpha3, ob.sigma2)
+    leak_g = LeakageGains(n, per_joint(ob.alpha3, n), ob.sigma2)
     eso_d = discretise_eso(eso_g, leak_g, h)
     c = sc.controller
-    fb = FbsmcGains(n, c.lam, c.k1, c.eta1, c.delta, c.k2, c.eta2, c.gamma_delta, c.x3d_dot,
+    fb = FbsmcGains(n, *(per_joint(v, n) for v in (c.lam, c.k1, c.eta1)), c.delta,
+                    *(per_joint(v, n) for v in (c.k2, c.eta2, c.gamma_delta)), c.x3d_dot,
                     c.x3d_filter_tau_s)
     im = sc.impedance
     imp = ImpedanceGains(*(np.full(3, v) for v in (im.D, im.B, im.K, im.KP, im.KI))).array()
@@ -257,14 +271,13 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
         st[K.R_IK_MU] = 1e-4
         st[K.R_IK_TOL] = 1e-9
         st[K.R_DELTA] = c.delta
-        st[K.R_GAMMA_DELTA] = c.gamma_delta
         st[K.R_X3D_TAU] = c.x3d_filter_tau_s
         st[K.R_LEVANT_L] = ob.levant_lipschitz
         st[K.R_STEPS_PER_S] = steps_per_s
         inputs[name] = K.KernelInput(
             plant.arm.data, actuator_table(list(plant.actuators)), wall_plant,
             model.arm.data, actuator_table(list(model.actuators)), wall_model,
-            traj, counts, _fault_table(sc, n), eso_d, fb.array(), imp,
+            traj, counts, _fault_table(sc, model.joint_names), eso_d, fb.array(), imp,
             levant_gains(ob.levant_order), det_params, ekf_params, cfg, st, off,
             joint_damping(model.arm.data), keys, sigma)
     n_save = n_steps // t.save_every + 1
