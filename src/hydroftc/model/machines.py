@@ -84,8 +84,13 @@ COMs, inertias             rtb Puma560 values       Armstrong 1986 / Corke 1994,
 rotary A_r                 2e-4, 2e-4, 1e-4, 2e-5,  torque at 100 bar: 2000/2000/1000/200/200/
                            2e-5, 2e-5 m^3/rad       200 N m, above the gravity and inertial
                                                     loads of the arm (~40 N m at joint 2)
-joint ranges               rtb qlim, narrowed to    inside the rotary actuators' swept volume
-                           +-100 deg about centre
+joint ranges               200 deg each: joint 2    inside the rotary actuators' swept volume
+                           -10..190, joint 3        (+-100 deg about the centre), centred on
+                           -190..10, others +-100   the ready pose qr = (0, 90, -90, 0, 0, 0)
+wrist rotor inertia        2e-3 kg m^2 (links 4-6)  ours: a vane rotor of a ~200 N m rotary
+                                                    actuator, a disc about the joint axis
+                                                    (rtb's wrist has 4e-5 kg m^2 about joint
+                                                    6: the oil spring would ring at ~3 kHz)
 fluid, valve               paper Table 2            as the paper's rotary actuators
 =========================  =======================  ============================================
 """
@@ -419,6 +424,17 @@ EXCAVATOR_3DOF = {
 }
 
 
+WRIST_ROTOR_INERTIA = 2e-3  # kg m^2, vane rotor of a ~200 N m rotary actuator
+
+
+def _plus_rotor(inertia: list[float], axis: int) -> list[float]:
+    """A wrist link's inertia plus its actuator's rotor (a disc about the joint axis,
+    ``axis`` = 1 (y) or 2 (z) of the link frame)."""
+    disc = [WRIST_ROTOR_INERTIA / 2] * 3
+    disc[axis] = WRIST_ROTOR_INERTIA
+    return [a + b for a, b in zip(inertia, disc, strict=True)] + [0.0, 0.0, 0.0]
+
+
 def _puma_rotary(area: float, lo: float, hi: float) -> dict:
     return {"kind": "rotary", "area_1": area, "area_2": area, "q_min_deg": lo, "q_max_deg": hi}
 
@@ -435,16 +451,16 @@ PUMA560_HYDRAULIC = {
         {"a_m": 0.0203, "alpha_deg": -90.0, "d_m": 0.15005, "mass_kg": 4.8,
          "com_m": [-0.0203, -0.0141, 0.070], "inertia_kg_m2": [0.066, 0.086, 0.020, 0, 0, 0]},
         {"a_m": 0.0, "alpha_deg": 90.0, "d_m": 0.4318, "mass_kg": 0.82,
-         "com_m": [0.0, 0.019, 0.0], "inertia_kg_m2": [1.8e-3, 1.3e-3, 1.8e-3, 0, 0, 0]},
+         "com_m": [0.0, 0.019, 0.0], "inertia_kg_m2": _plus_rotor([1.8e-3, 1.3e-3, 1.8e-3], 1)},
         {"a_m": 0.0, "alpha_deg": -90.0, "d_m": 0.0, "mass_kg": 0.34,
-         "com_m": [0.0, 0.0, 0.0], "inertia_kg_m2": [0.3e-3, 0.4e-3, 0.3e-3, 0, 0, 0]},
+         "com_m": [0.0, 0.0, 0.0], "inertia_kg_m2": _plus_rotor([0.3e-3, 0.4e-3, 0.3e-3], 1)},
         {"a_m": 0.0, "alpha_deg": 0.0, "d_m": 0.0, "mass_kg": 0.09,
-         "com_m": [0.0, 0.0, 0.032], "inertia_kg_m2": [0.15e-3, 0.15e-3, 0.04e-3, 0, 0, 0]},
+         "com_m": [0.0, 0.0, 0.032], "inertia_kg_m2": _plus_rotor([0.15e-3, 0.15e-3, 0.04e-3], 2)},
     ],
     "actuators": [
         _puma_rotary(2e-4, -100.0, 100.0),
-        _puma_rotary(2e-4, -100.0, 100.0),
-        _puma_rotary(1e-4, -100.0, 100.0),
+        _puma_rotary(2e-4, -10.0, 190.0),
+        _puma_rotary(1e-4, -190.0, 10.0),
         _puma_rotary(2e-5, -100.0, 100.0),
         _puma_rotary(2e-5, -100.0, 100.0),
         _puma_rotary(2e-5, -100.0, 100.0),
