@@ -1,4 +1,4 @@
-"""The ``hydroftc`` command (contract in ARCHITECTURE.md): list, run, analyze.
+"""The ``hydroftc`` command (contract in ARCHITECTURE.md): list, run, analyze, schema.
 
 Exit codes: 0 success; 2 invalid input (one line naming the field, no traceback);
 3 a run diverged (recorded in metrics.json, results kept).
@@ -83,6 +83,18 @@ def run(scenario: str,
             if r["status"] != "ok":
                 typer.echo(f"variant {name} diverged: {r['message']}", err=True)
         raise typer.Exit(3)
+
+
+@app.command()
+def schema(as_json: bool = typer.Option(False, "--json", help="print the JSON schema")):
+    """The scenario reference: every field, its type, unit, default and equation
+    (docs/scenario-reference.md is this output)."""
+    from .reference import scenario_reference, scenario_schema
+
+    if as_json:
+        typer.echo(json.dumps(scenario_schema(), indent=2))
+    else:
+        typer.echo(scenario_reference())
 
 
 def _toml_ready(obj):

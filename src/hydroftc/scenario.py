@@ -65,10 +65,13 @@ class _Model(BaseModel):
 
 
 class TimeSettings(_Model):
-    t_end: Pos = 30.0
-    dt: Pos = 1e-5
-    ctrl_every: Annotated[int, Field(ge=1)] = 1
-    save_every: Annotated[int, Field(ge=1)] = 100
+    t_end: Pos = Field(30.0, description="horizon, s")
+    dt: Pos = Field(1e-5, description="plant RK4 step, s")
+    ctrl_every: Annotated[int, Field(ge=1)] = Field(1,
+        description=("controller and observers sample every ctrl_every plant steps (control "
+        "period dt * ctrl_every)"))
+    save_every: Annotated[int, Field(ge=1)] = Field(100,
+        description="output every save_every plant steps")
 
     @model_validator(mode="after")
     def _dt_below_t_end(self):
@@ -87,35 +90,42 @@ class ModelMismatch(_Model):
     stiffness scaled and its offset moved by ``wall_offset_m`` along its normal.
     """
 
-    mass_scale: Pos = 1.0
-    leakage_scale: Pos = 1.0
-    bulk_modulus_scale: Pos = 1.0
-    wall_stiffness_scale: Pos = 1.0
-    wall_offset_m: Finite = 0.0
+    mass_scale: Pos = Field(1.0, description="plant link masses and inertias / nominal")
+    leakage_scale: Pos = Field(1.0, description="plant C_leak / nominal, (6)")
+    bulk_modulus_scale: Pos = Field(1.0, description="plant bulk modulus beta / nominal, (6)")
+    wall_stiffness_scale: Pos = Field(1.0, description="plant wall stiffness K_e / nominal, (1)")
+    wall_offset_m: Finite = Field(0.0, description="plant wall moved along its normal, m")
 
 
 class JointTrajectory(_Model):
-    kind: Literal["sinusoid", "constant", "quintic", "cubic"] = "sinusoid"
-    offset_deg: Finite = 0.0  # sinusoid offset / constant value / start of a move
-    amplitude_deg: Finite = 0.0
-    frequency_hz: NonNeg = 0.0
-    phase_deg: Finite = 0.0
-    end_deg: Finite = 0.0  # quintic / cubic target
-    start_s: NonNeg = 0.0
-    duration_s: Pos = 1.0
+    kind: Literal["sinusoid", "constant", "quintic", "cubic"] = Field("sinusoid",
+        description=("sinusoid q = offset + amplitude sin(2 pi f t + phase), (39); constant; "
+        "quintic or cubic point to point"))
+    offset_deg: Finite = Field(0.0,
+        description="sinusoid offset / constant value / start of a move, deg")
+    amplitude_deg: Finite = Field(0.0, description="sinusoid amplitude, deg")
+    frequency_hz: NonNeg = Field(0.0, description="sinusoid frequency, Hz")
+    phase_deg: Finite = Field(0.0, description="sinusoid phase, deg")
+    end_deg: Finite = Field(0.0, description="quintic / cubic target, deg")
+    start_s: NonNeg = Field(0.0, description="quintic / cubic start time, s")
+    duration_s: Pos = Field(1.0, description="quintic / cubic duration, s")
 
 
 class TaskTrajectory(_Model):
-    kind: Literal["cubic", "quintic", "constant"] = "cubic"
-    start_m: tuple[Finite, Finite, Finite]
-    end_m: tuple[Finite, Finite, Finite] | None = None
-    duration_s: Pos = 10.0
+    kind: Literal["cubic", "quintic", "constant"] = Field("cubic",
+        description="end-effector path X_d(t), (42): cubic or quintic point to point, or constant")
+    start_m: tuple[Finite, Finite, Finite] = Field(description="X_d(0), base frame, m")
+    end_m: tuple[Finite, Finite, Finite] | None = Field(None,
+        description="X_d at the end of the move, m (default start_m)")
+    duration_s: Pos = Field(10.0, description="duration of the move, s (the paper's t_f)")
 
 
 class ForceSchedule(_Model):
-    axis: Literal["x", "y", "z"] = "z"
-    times_s: list[NonNeg] = [0.0]
-    values_N: list[Finite] = [0.0]
+    axis: Literal["x", "y", "z"] = Field("z",
+        description="axis of the desired contact force F_d, (43)")
+    times_s: list[NonNeg] = Field([0.0], description="switching times of F_d, s (increasing)")
+    values_N: list[Finite] = Field([0.0],
+        description="F_d from each switching time on, N (positive: pressing)")
 
     @model_validator(mode="after")
     def _shape(self):
@@ -127,10 +137,14 @@ class ForceSchedule(_Model):
 
 
 class Trajectory(_Model):
-    mode: Literal["joint", "task"] = "joint"
-    joint: list[JointTrajectory] = []
-    task: TaskTrajectory | None = None
-    force: ForceSchedule = ForceSchedule()
+    mode: Literal["joint", "task"] = Field("joint",
+        description=("joint: one joint trajectory per active joint; task: end-effector path "
+        "with impedance control (2)-(3) and IK"))
+    joint: list[JointTrajectory] = Field([],
+        description="one entry per active joint, in the arm's joint order")
+    task: TaskTrajectory | None = Field(None, description="the task-space path (mode 'task')")
+    force: ForceSchedule = Field(ForceSchedule(),
+        description="the desired contact force (mode 'task')")
 
     @model_validator(mode="after")
     def _mode(self):
@@ -142,12 +156,14 @@ class Trajectory(_Model):
 
 
 class Environment(_Model):
-    enabled: bool = False
-    normal: tuple[Finite, Finite, Finite] = (0.0, 0.0, 1.0)
-    offset_m: Finite = 0.0
-    stiffness_N_per_m: NonNeg = 0.0
-    damping_N_s_per_m: NonNeg = 0.0
-    friction: NonNeg = 0.0
+    enabled: bool = Field(False, description="a unilateral wall, (1)")
+    normal: tuple[Finite, Finite, Finite] = Field((0.0, 0.0, 1.0),
+        description="wall normal, base frame (pointing away from the wall)")
+    offset_m: Finite = Field(0.0, description="wall plane n . X = offset_m, m")
+    stiffness_N_per_m: NonNeg = Field(0.0, description="K_e, N/m, (1)")
+    damping_N_s_per_m: NonNeg = Field(0.0, description="wall damping, N s/m (the paper: 0)")
+    friction: NonNeg = Field(0.0,
+        description="Coulomb friction coefficient along the wall (the paper: 0)")
 
     @model_validator(mode="after")
     def _normal(self):
@@ -166,20 +182,32 @@ class Fault(_Model):
     A1, 2: rod side A2). Magnitudes: deg (encoder), N (force), Pa (pressure); drift rates
     per second."""
 
-    sensor: Literal["encoder", "force", "pressure"]
-    channel: Annotated[int, Field(ge=0)] | None = None
-    joint: str | None = None
-    chamber: Literal[1, 2] | None = None
-    kind: Literal["step", "ramp", "sinusoid", "drift", "intermittent"] = "step"
-    onset_s: NonNeg = 0.0
-    magnitude: Finite = 0.0  # deg (encoder), N (force) or Pa (pressure); drift: per s
-    duration_s: NonNeg = 0.0  # ramp: time to reach the magnitude
-    frequency_hz: NonNeg = 0.0  # sinusoid
-    period_s: NonNeg = 0.0  # intermittent
-    duty: Annotated[float, Field(gt=0, le=1)] = 0.5
-    gate: Literal["always", "force_desired", "contact"] = "always"
-    ramp_time_s: NonNeg = 0.0  # rate limit: time to reach |magnitude|
-    end_s: Annotated[float, Field(gt=0)] = float("inf")
+    sensor: Literal["encoder", "force", "pressure"] = Field(
+        description=("encoder (y = x1 + f_ss1, (10)), force (F_m = F_ext + f_ss2) or pressure "
+        "(chamber reading)"))
+    channel: Annotated[int, Field(ge=0)] | None = Field(None,
+        description=("joint index (0 = first ACTIVE joint) for encoder and pressure faults; "
+        "axis 0..2 for force faults"))
+    joint: str | None = Field(None,
+        description=("joint name (the arm's joint_names, e.g. 'joint2' for the paper arm's "
+        "first active joint) instead of channel"))
+    chamber: Literal[1, 2] | None = Field(None,
+        description="pressure faults: 1 head side (A1), 2 rod side (A2)")
+    kind: Literal["step", "ramp", "sinusoid", "drift", "intermittent"] = Field("step",
+        description="fault profile, (40) and (44)")
+    onset_s: NonNeg = Field(0.0, description="fault onset, s")
+    magnitude: Finite = Field(0.0,
+        description="deg (encoder), N (force) or Pa (pressure); drift: per s")
+    duration_s: NonNeg = Field(0.0, description="ramp: time to reach the magnitude, s")
+    frequency_hz: NonNeg = Field(0.0, description="sinusoid frequency, Hz")
+    period_s: NonNeg = Field(0.0, description="intermittent period, s")
+    duty: Annotated[float, Field(gt=0, le=1)] = Field(0.5,
+        description="intermittent: fraction of the period the fault is on")
+    gate: Literal["always", "force_desired", "contact"] = Field("always",
+        description="always; force_desired: only while F_d != 0 (44); contact: only in contact")
+    ramp_time_s: NonNeg = Field(0.0, description="rate limit: time to reach |magnitude|, s")
+    end_s: Annotated[float, Field(gt=0)] = Field(float("inf"),
+        description="fault end, s (default never)")
 
     @model_validator(mode="after")
     def _params(self):
@@ -207,10 +235,11 @@ class Noise(_Model):
     """The noise the simulated sensors produce (white, Gaussian, one sample per control
     step, an independent stream per sensor channel spawned from ``seed``)."""
 
-    encoder_deg: NonNeg = 0.0  # standard deviation
-    force_N: NonNeg = 0.0
-    pressure_Pa: NonNeg = 0.0
-    seed: Annotated[int, Field(ge=0, lt=2**31)] = 1
+    encoder_deg: NonNeg = Field(0.0, description="encoder noise standard deviation, deg")
+    force_N: NonNeg = Field(0.0, description="force sensor noise standard deviation, N")
+    pressure_Pa: NonNeg = Field(0.0, description="pressure sensor noise standard deviation, Pa")
+    seed: Annotated[int, Field(ge=0, lt=2**31)] = Field(1,
+        description="seed of the per-channel noise streams")
 
 
 class EstimatorAssumptions(_Model):
@@ -221,70 +250,85 @@ class EstimatorAssumptions(_Model):
     8192-count/rev encoder (quantisation step 0.044 deg, sd 0.044/sqrt(12) = 0.0127 deg)
     and a 6-axis force/torque sensor with 0.05 N noise."""
 
-    encoder_noise_deg: NonNeg = 0.0127
-    force_noise_N: NonNeg = 0.05
+    encoder_noise_deg: NonNeg = Field(0.0127,
+        description="encoder noise the estimators assume, deg (standard deviation)")
+    force_noise_N: NonNeg = Field(0.05, description="force sensor noise the estimators assume, N")
 
 
 class Observer(_Model):
-    sigma1: Pos = 0.1
-    alpha1: Gain = 2.0
-    alpha2: Gain = 2.0
-    eta_f1: Gain = 4.0
-    eta_f2: Pos = 200.0
-    eta_f3: NonNeg = 0.0  # 0: (13) without the sign term of (38)
+    sigma1: Pos = Field(0.1, description="sigma1 of the ESO (13)")
+    alpha1: Gain = Field(2.0, description="alpha1, (13); per joint")
+    alpha2: Gain = Field(2.0, description="alpha2, (13); per joint")
+    eta_f1: Gain = Field(4.0, description="eta_f1, encoder-fault gain of (13); per joint")
+    eta_f2: Pos = Field(200.0, description="eta_f2, force-fault gain of (13)/(38)")
+    eta_f3: NonNeg = Field(0.0, description="eta_f3, sign term of (38); 0: (13) without it")
     # state at which the paper ESO's model terms are evaluated; "true" (what (13) writes)
     # reads the plant's true x1, x2, only possible in simulation: an oracle (is_oracle)
-    model_state: Literal["true", "measured", "estimated"] = "measured"
-    alpha3: Gain = 1.0
-    sigma2: Pos = 0.01
-    levant_lipschitz: Pos = 20.0
-    levant_order: Annotated[int, Field(ge=1, le=5)] = 2
+    model_state: Literal["true", "measured", "estimated"] = Field("measured",
+        description=("where the ESO's model terms are evaluated: true (what (13) writes; "
+        "oracle), measured or estimated"))
+    alpha3: Gain = Field(1.0,
+        description="alpha3 of the leakage ESO ('(14)'), double pole at -alpha3/sigma2; per joint")
+    sigma2: Pos = Field(0.01, description="sigma2 of the leakage ESO")
+    levant_lipschitz: Pos = Field(20.0,
+        description="Levant differentiator's bound on |q'''|, rad/s^3 (Remark 1)")
+    levant_order: Annotated[int, Field(ge=1, le=5)] = Field(2,
+        description="Levant differentiator order")
 
 
 class JumpHold(_Model):
-    omega: Pos = 60.0
-    k_sigma: Pos = 6.0
-    r_min_deg: Pos = 0.3
-    n_confirm: Annotated[int, Field(ge=1)] = 20
-    force_threshold_N: Pos = 1.0
+    omega: Pos = Field(60.0, description="jump-hold observer bandwidth, rad/s (ours)")
+    k_sigma: Pos = Field(6.0, description="jump gate in noise standard deviations")
+    r_min_deg: Pos = Field(0.3, description="smallest jump gate, deg")
+    n_confirm: Annotated[int, Field(ge=1)] = Field(20, description="samples that confirm a jump")
+    force_threshold_N: Pos = Field(1.0, description="force-fault flag threshold, N")
 
 
 class Ekf(_Model):
     """The project's gravity-referenced EKF (estimation/ekf.py)."""
 
-    sigma_a: Pos = 0.5  # rad/s^2/sqrt(Hz), model (acceleration) uncertainty
-    sigma_f: Pos = 0.1  # rad/sqrt(s), fault random walk
-    jacobian_every: Annotated[int, Field(ge=1)] = 10
-    fault_prior_deg: Pos = 20.0
+    sigma_a: Pos = Field(0.5, description="model (acceleration) uncertainty, rad/s^2/sqrt(Hz)")
+    sigma_f: Pos = Field(0.1, description="fault random walk, rad/sqrt(s)")
+    jacobian_every: Annotated[int, Field(ge=1)] = Field(10,
+        description="control steps between Jacobian updates")
+    fault_prior_deg: Pos = Field(20.0, description="prior standard deviation of the fault, deg")
 
 
 class Controller(_Model):
-    lam: Gain = Field(1000.0, alias="lambda")
-    k1: Gain = 120.0
-    eta1: Gain = 0.5
-    delta: Pos = 1e-4
-    k2: Gain = 120.0
-    eta2: Gain = 0.5
-    gamma_delta: Gain = 1.0
-    x3d_dot: Literal["difference", "none"] = "difference"
-    x3d_filter_tau_s: NonNeg = 0.0
+    lam: Gain = Field(1000.0, alias="lambda",
+        description="lambda of the sliding surface s1 = e2 + lambda e1, 1/s, (27); per joint")
+    k1: Gain = Field(120.0, description="K1, N m s/rad, (30); per joint")
+    eta1: Gain = Field(0.5, description="eta1, N m, (30); per joint")
+    delta: Pos = Field(1e-4, description="boundary layer of tanh(s1/delta), rad/s, (30)")
+    k2: Gain = Field(120.0, description="K2, 1/s, (31); per joint")
+    eta2: Gain = Field(0.5, description="eta2, x3 units/s (N/s for a cylinder), (31); per joint")
+    gamma_delta: Gain = Field(1.0,
+        description="gain of the adaptive law Delta_hat' = -gamma_delta s1, (29); per joint")
+    x3d_dot: Literal["difference", "none"] = Field("difference",
+        description="how x3d' of (31) is obtained: backward difference, or none (0)")
+    x3d_filter_tau_s: NonNeg = Field(0.0,
+        description="low-pass time constant of the difference, s (0: raw)")
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
 
 
 class Impedance(_Model):
-    D: Pos = 10.0
-    B: NonNeg = 100.0
-    K: NonNeg = 500.0
-    KP: NonNeg = 4.0
-    KI: NonNeg = 60.0
-    eta_f: NonNeg = 0.5  # the paper's case-2 eta_f: in no equation, recorded and unused
+    D: Pos = Field(10.0, description="D_m, kg, (2)")
+    B: NonNeg = Field(100.0, description="B_m, N s/m, (2)")
+    K: NonNeg = Field(500.0, description="K_m, N/m, (2)")
+    KP: NonNeg = Field(4.0, description="K_Pf, (3)")
+    KI: NonNeg = Field(60.0, description="K_If, 1/s, (3)")
+    eta_f: NonNeg = Field(0.5,
+        description="the paper's case-2 eta_f: in no equation, recorded and unused")
 
 
 class Variant(_Model):
-    label: str = ""
-    estimator: Literal["paper_eso", "jump_hold", "gravity_ekf", "passthrough"] = "paper_eso"
-    feedback: Literal["measured", "estimated"] = "measured"
-    model_state: Literal["true", "measured", "estimated"] | None = None  # None: observer's
+    label: str = Field("", description="legend text")
+    estimator: Literal["paper_eso", "jump_hold", "gravity_ekf", "passthrough"] = Field("paper_eso",
+        description="paper_eso (13)/(38), jump_hold or gravity_ekf (ours), passthrough")
+    feedback: Literal["measured", "estimated"] = Field("measured",
+        description="what the controller reads: measured signals (no FTC) or estimated (FTC)")
+    model_state: Literal["true", "measured", "estimated"] | None = Field(None,
+        description="overrides observer.model_state for this variant")
 
 
 def resolved_model_state(variant: Variant, observer: Observer) -> str:
@@ -311,22 +355,29 @@ def is_oracle(variant: Variant, observer: Observer) -> bool:
 
 
 class Scenario(_Model):
-    name: str
-    description: str = ""
-    arm: ArmField = "paper-3dof"
-    time: TimeSettings = TimeSettings()
-    model_mismatch: ModelMismatch = ModelMismatch()
-    trajectory: Trajectory
-    environment: Environment = Environment()
-    faults: list[Fault] = []
-    noise: Noise = Noise()
-    estimator_assumptions: EstimatorAssumptions = EstimatorAssumptions()
-    observer: Observer = Observer()
-    jump_hold: JumpHold = JumpHold()
-    ekf: Ekf = Ekf()
-    controller: Controller = Controller()
-    impedance: Impedance = Impedance()
-    variants: dict[str, Variant] = {"no_ftc": Variant()}
+    name: str = Field(description="scenario name (output folder out/<name>)")
+    description: str = Field("", description="one line")
+    arm: ArmField = Field("paper-3dof",
+        description=("the machine: a bundled name, a machine TOML file (relative to the "
+        "scenario), an inline [arm] table or {urdf = ..., actuators = [...]}"))
+    time: TimeSettings = Field(TimeSettings(), description="time settings")
+    model_mismatch: ModelMismatch = Field(ModelMismatch(),
+        description="plant vs the controller's nominal model")
+    trajectory: Trajectory = Field(description="desired motion and force")
+    environment: Environment = Field(Environment(), description="the wall")
+    faults: list[Fault] = Field([], description="sensor faults")
+    noise: Noise = Field(Noise(), description="sensor noise injected")
+    estimator_assumptions: EstimatorAssumptions = Field(EstimatorAssumptions(),
+        description="sensor noise the estimators assume")
+    observer: Observer = Field(Observer(),
+        description="ESO (13)/(38), leakage ESO, Levant differentiator")
+    jump_hold: JumpHold = Field(JumpHold(), description="hydroftc's jump-hold observer (ours)")
+    ekf: Ekf = Field(Ekf(), description="hydroftc's gravity-referenced EKF (ours)")
+    controller: Controller = Field(Controller(), description="FBSMC (27)-(31)")
+    impedance: Impedance = Field(Impedance(),
+        description="position-based impedance control (2)-(3)")
+    variants: dict[str, Variant] = Field({"no_ftc": Variant()},
+        description="named variants that share everything else")
 
     @model_validator(mode="after")
     def _variants(self):

@@ -175,6 +175,7 @@ class HydraulicsSpec(_Model):
 
 
 _HYD = tuple(HydraulicsSpec.model_fields)
+_OVERRIDE = "overrides the machine's [hydraulics] value for this actuator (same unit)"
 
 
 class ActuatorModel(_Model):
@@ -183,7 +184,8 @@ class ActuatorModel(_Model):
     ``L = sqrt(r1^2 + r2^2 - 2 r1 r2 cos(q + phi))``. Any hydraulic constant of
     `HydraulicsSpec` may be given here to override the machine's."""
 
-    kind: Literal["rotary", "cylinder"]
+    kind: Literal["rotary", "cylinder"] = Field(
+        description="rotary (x_a = q - q_center) or cylinder between two pivots, (5)-(6)")
     area_1: Pos = Field(description="A1: m^3/rad (rotary) or head-side area m^2 (cylinder)")
     area_2: Pos = Field(description="A2: m^3/rad (rotary) or rod-side area m^2 (cylinder)")
     q_min_deg: Finite | None = Field(None, description="joint range, deg (URDF: its limit)")
@@ -198,19 +200,19 @@ class ActuatorModel(_Model):
     dead_volume_1_m3: Pos | None = Field(None, description="V10, m^3 (default: swept volume "
                                          "to the range end + line_volume_m3)")
     dead_volume_2_m3: Pos | None = Field(None, description="V20, m^3 (default as V10)")
-    supply_pressure_Pa: Pos | None = None
-    tank_pressure_Pa: NonNeg | None = None
-    valve_gain_m_per_V: Pos | None = None
-    discharge_coeff: Pos | None = None
-    area_gradient_m: Pos | None = None
-    oil_density_kg_per_m3: Pos | None = None
-    bulk_modulus_Pa: Pos | None = None
-    leakage_m3_per_s_Pa: NonNeg | None = None
-    u_max_V: Pos | None = None
-    dp_laminar_Pa: Pos | None = None
-    p_min_Pa: NonNeg | None = None
-    p_max_Pa: Pos | None = None
-    line_volume_m3: Pos | None = None
+    supply_pressure_Pa: Pos | None = Field(None, description=_OVERRIDE)
+    tank_pressure_Pa: NonNeg | None = Field(None, description=_OVERRIDE)
+    valve_gain_m_per_V: Pos | None = Field(None, description=_OVERRIDE)
+    discharge_coeff: Pos | None = Field(None, description=_OVERRIDE)
+    area_gradient_m: Pos | None = Field(None, description=_OVERRIDE)
+    oil_density_kg_per_m3: Pos | None = Field(None, description=_OVERRIDE)
+    bulk_modulus_Pa: Pos | None = Field(None, description=_OVERRIDE)
+    leakage_m3_per_s_Pa: NonNeg | None = Field(None, description=_OVERRIDE)
+    u_max_V: Pos | None = Field(None, description=_OVERRIDE)
+    dp_laminar_Pa: Pos | None = Field(None, description=_OVERRIDE)
+    p_min_Pa: NonNeg | None = Field(None, description=_OVERRIDE)
+    p_max_Pa: Pos | None = Field(None, description=_OVERRIDE)
+    line_volume_m3: Pos | None = Field(None, description=_OVERRIDE)
 
     @model_validator(mode="after")
     def _kind(self):
@@ -226,16 +228,18 @@ class ActuatorModel(_Model):
 
 class _MachineBase(_Model):
     name: str = Field("custom", description="machine name (results, messages)")
-    description: str = ""
+    description: str = Field("", description="one line")
     gravity_m_per_s2: Vec3 = Field((0.0, 0.0, -9.81), description="gravity, base frame, m/s^2")
-    hydraulics: HydraulicsSpec = HydraulicsSpec()
+    hydraulics: HydraulicsSpec = Field(HydraulicsSpec(),
+                                       description="constants shared by the actuators")
     actuators: list[ActuatorModel] = Field(description="one per active joint, in order")
 
 
 class ArmSpec(_MachineBase):
     """A machine as data: standard-DH ``links`` and one actuator per unlocked link."""
 
-    links: Annotated[list[LinkSpec], Field(min_length=1)]
+    links: Annotated[list[LinkSpec], Field(min_length=1)] = Field(
+        description="the chain from the base, standard DH; locked links have no DOF")
 
     @model_validator(mode="after")
     def _counts(self):
