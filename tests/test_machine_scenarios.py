@@ -119,3 +119,33 @@ def test_fault_joint_errors(fault, match):
     data["faults"] = [fault]
     with pytest.raises(ScenarioError, match=match):
         check(parse_scenario(data))
+
+
+@pytest.fixture(scope="module")
+def excavator_contact_short():
+    """excavator_contact held on the ground (0.5 s): F_d = 200 N from the start, a -50 N
+    force-sensor fault from 0.2 s."""
+    sc = load_scenario("excavator_contact").replace(**{
+        "trajectory.task.kind": "constant", "trajectory.task.start_m": [1.8, 0.0, -0.8],
+        "trajectory.force.times_s": [0.0], "trajectory.force.values_N": [200.0],
+        "faults": [{"sensor": "force", "channel": 2, "onset_s": 0.2, "magnitude": -50.0,
+                    "gate": "force_desired", "ramp_time_s": 0.05}]})
+    return simulate(sc, t_end=0.5)
+
+
+def test_excavator_contact_force_fault(excavator_contact_short):
+    """In contact: the variants agree until the fault; then the force channel of (38)
+    estimates the -50 N fault within 0.5 N from 0.3 s, and without FTC the machine presses
+    harder (it reads 50 N less than it applies) than with FTC."""
+    ds = excavator_contact_short.sel(axis="z")
+    status = json.loads(excavator_contact_short.attrs["status"])
+    assert {v["status"] for v in status.values()} == {"ok"}
+    f = ds.force
+    before = f.where(ds.time < 0.19)
+    assert float(np.abs(before.sel(variant="no_ftc") - before.sel(variant="ftc_best")).max()) < 1.0
+    assert float(f.sel(variant="ftc_best").where(ds.time < 0.19).max()) > 100.0  # in contact
+    best = ds.sel(variant="ftc_best")
+    err = (best.fault_force_est - best.fault_force).where(ds.time >= 0.3)
+    assert float(np.abs(err).max()) < 0.5
+    late = (f.sel(variant="no_ftc") - f.sel(variant="ftc_best")).where(ds.time >= 0.45)
+    assert float(late.mean()) > 25.0
