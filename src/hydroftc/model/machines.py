@@ -50,7 +50,7 @@ tank pressure P_t          2 bar                    return line back-pressure
 relief p_max               250 bar                  port reliefs above the main relief
 oil                        850 kg/m^3, 1.0 GPa      ISO VG 46; effective beta with hoses
 valve                      K_v 1e-3 m/V, u 1 V,     proportional valve: 1 mm spool stroke and
-                           omega 8 mm, C_d 0.62     ~32 L/min at 35 bar per land (pump ~36 L/min)
+                           omega 8 mm, C_d 0.62     ~27 L/min at 35 bar per land (pump ~36 L/min)
 leakage                    5e-13 m^3/(s Pa)         ~0.06 L/min at 20 bar across the piston seal
 line volume                2e-4 m^3 per chamber     ~1.5 m of 1/2 inch hose
 gravity                    9.81 m/s^2, -Z           standard
