@@ -111,7 +111,8 @@ from .hydraulics import ActuatorSpec
 from .library import RobotModel, paper_3dof
 
 __all__ = ["ActuatorModel", "ArmSpec", "HydraulicsSpec", "LinkSpec", "UrdfArmSpec",
-           "bundled_spec", "build_model", "get_model", "list_models", "load_machine_file"]
+           "bundled_spec", "build_model", "get_model", "list_models", "load_machine_file",
+           "scaled"]
 
 Pos = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
