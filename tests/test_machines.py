@@ -320,3 +320,34 @@ def test_excavator_boom_hydraulic_natural_frequency():
     assert 2 * np.pi / period == pytest.approx(omega, rel=5e-3)
     # undamped (no leakage, no friction): the velocity amplitude stays at its start value
     assert np.max(np.abs(qd[-5000:])) == pytest.approx(1e-2, rel=1e-2)
+
+
+def test_resolved_scenario_of_a_machine_file_reruns(tmp_path):
+    """`hydroftc run` on a scenario whose arm is a machine file writes a scenario.toml
+    that carries the machine inline: it loads from another folder to the same arm."""
+    import tomli_w
+    from typer.testing import CliRunner
+
+    from hydroftc.cli import app
+
+    src = tmp_path / "src"
+    (src / "m").mkdir(parents=True)
+    spec = copy.deepcopy(PAPER_SPEC)
+    spec["name"] = "twolink"
+    (src / "m" / "twolink.toml").write_text(tomli_w.dumps(spec))
+    data = _scenario_dict("m/twolink.toml")
+    data["trajectory"]["joint"] = [{"kind": "constant", "offset_deg": 45.0},
+                                   {"kind": "constant", "offset_deg": 30.0}]
+    data["faults"] = [{"sensor": "encoder", "joint": "joint3", "onset_s": 0.005,
+                       "magnitude": 1.0}]
+    (src / "s.toml").write_text(tomli_w.dumps(data))
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app, ["run", str(src / "s.toml"), "--t-end", "0.01",
+                                   "--no-plots", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (elsewhere / "s.toml").write_text((out / "scenario.toml").read_text())
+    again = load_scenario(elsewhere / "s.toml")
+    first = load_scenario(src / "s.toml")
+    assert again.arm == first.arm and again.faults == first.faults
