@@ -142,7 +142,7 @@ def analyze(scenario: str, as_json: bool = typer.Option(False, "--json",
 def analysis_inputs(sc: Scenario):
     """Arm, operating poses (rad) and gains of a scenario for `hydroftc.analysis.analyze`."""
     from .control.trajectories import evaluate
-    from .scenario import arm_model, per_joint
+    from .scenario import arm_model
     from .simulate.runner import reference_channels
 
     model = arm_model(sc)
@@ -168,9 +168,9 @@ def analysis_inputs(sc: Scenario):
             poses.append(q.copy())
         poses = np.array(poses)
     ob = sc.observer
-    gains = {"sigma1": ob.sigma1, "alpha1": per_joint(ob.alpha1, n),
-             "alpha2": per_joint(ob.alpha2, n), "eta_f1": per_joint(ob.eta_f1, n),
-             "eta_f2": np.full(3, ob.eta_f2), "alpha3": per_joint(ob.alpha3, n),
+    gains = {"sigma1": ob.sigma1, "alpha1": np.full(n, ob.alpha1),
+             "alpha2": np.full(n, ob.alpha2), "eta_f1": np.full(n, ob.eta_f1),
+             "eta_f2": np.full(3, ob.eta_f2), "alpha3": np.full(n, ob.alpha3),
              "sigma2": ob.sigma2}
     env = sc.environment
     kw = {"K_e": env.stiffness_N_per_m if env.enabled else 0.0, "nrm": env.normal,

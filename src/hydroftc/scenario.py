@@ -27,7 +27,7 @@ from pydantic import (
 from .model.machines import ArmSpec, UrdfArmSpec
 
 __all__ = ["Scenario", "ScenarioError", "arm_model", "check", "fault_joint", "is_oracle",
-           "list_scenarios", "load_scenario", "per_joint", "resolve_arm", "resolved_model_state"]
+           "list_scenarios", "load_scenario", "resolve_arm", "resolved_model_state"]
 
 Pos = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
@@ -468,12 +468,6 @@ def resolve_arm(data: dict, base_dir: Path) -> None:
     elif isinstance(arm, dict) and isinstance(arm.get("urdf"), str) \
             and not Path(arm["urdf"]).is_absolute():
         data["arm"] = {**arm, "urdf": str((base_dir / arm["urdf"]).resolve())}
-
-
-def per_joint(value: float | list[float], n: int) -> np.ndarray:
-    """A per-joint gain as an array (n,): a scalar repeated, or the list as it is."""
-    arr = np.atleast_1d(np.asarray(value, dtype=float))
-    return np.full(n, float(arr[0])) if np.ndim(value) == 0 else arr
 
 
 def fault_joint(f: Fault, joint_names: tuple[str, ...] | list[str]) -> int:

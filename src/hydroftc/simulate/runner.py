@@ -48,7 +48,6 @@ from ..scenario import (
     fault_joint,
     is_oracle,
     load_scenario,
-    per_joint,
     resolved_model_state,
 )
 from . import kernel as K
@@ -219,14 +218,13 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
 
         x0[n:2 * n] = [evaluate(c, 0.0)[0, 1] for c in chans[:n]]
     ob = sc.observer
-    eso_g = EsoGains(n, ob.sigma1, per_joint(ob.alpha1, n), per_joint(ob.alpha2, n),
-                     per_joint(ob.eta_f1, n), ob.eta_f2,
+    # per-joint gains: a scalar or a list of n (the gain classes broadcast and check them)
+    eso_g = EsoGains(n, ob.sigma1, ob.alpha1, ob.alpha2, ob.eta_f1, ob.eta_f2,
                      None if ob.eta_f3 == 0 else np.full(3, ob.eta_f3))
-    leak_g = LeakageGains(n, per_joint(ob.alpha3, n), ob.sigma2)
+    leak_g = LeakageGains(n, ob.alpha3, ob.sigma2)
     eso_d = discretise_eso(eso_g, leak_g, h)
     c = sc.controller
-    fb = FbsmcGains(n, *(per_joint(v, n) for v in (c.lam, c.k1, c.eta1)), c.delta,
-                    *(per_joint(v, n) for v in (c.k2, c.eta2, c.gamma_delta)), c.x3d_dot,
+    fb = FbsmcGains(n, c.lam, c.k1, c.eta1, c.delta, c.k2, c.eta2, c.gamma_delta, c.x3d_dot,
                     c.x3d_filter_tau_s)
     im = sc.impedance
     imp = ImpedanceGains(*(np.full(3, v) for v in (im.D, im.B, im.K, im.KP, im.KI))).array()
