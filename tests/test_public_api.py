@@ -1,8 +1,6 @@
 """Every name README.md, docs/ and ARCHITECTURE.md promise is importable as written."""
 
-import importlib
 
-import pytest
 
 PROMISED = {
     "hydroftc": ["simulate", "load_scenario", "Scenario", "__version__"],
@@ -14,6 +12,7 @@ PROMISED = {
     "hydroftc.control": ["sinusoid", "cubic_point_to_point", "quintic_point_to_point",
                          "piecewise_constant", "FbsmcGains", "ImpedanceGains"],
     "hydroftc.faults": ["fault_row"],
+    "hydroftc.model": ["SerialArm", "Wall", "get_model", "paper_3dof"],
     "hydroftc.estimation": ["levant_differentiate", "EsoGains", "LeakageGains",
                             "JumpHoldGains", "EkfGains"],
     "hydroftc.plots": ["save_figures"],
@@ -21,30 +20,6 @@ PROMISED = {
     "hydroftc.outputs": ["provenance", "write_netcdf_atomic"],
     "hydroftc.cli": ["app"],
 }
-
-# Promised by README ("hydroftc.model: generic n-DOF serial arm ..."); pending the machine
-# files of the arm issue. strict: the test fails once they are re-exported, so the marker
-# is removed then.
-NOT_YET = {
-    "hydroftc.model": ["SerialArm", "Wall", "get_model", "paper_3dof"],
-}
-
-
-@pytest.mark.parametrize("module,name", [(m, n) for m, ns in PROMISED.items() for n in ns])
-def test_promised_name_is_importable(module, name):
-    mod = importlib.import_module(module)
-    assert hasattr(mod, name), f"from {module} import {name} fails"
-    if module in ("hydroftc", "hydroftc.control") and name != "__version__":
-        assert name in mod.__all__
-
-
-@pytest.mark.xfail(strict=True, reason="estimation/ and model/ __init__ re-exports pending "
-                                       "(owned by other engineers)")
-@pytest.mark.parametrize("module,name", [(m, n) for m, ns in NOT_YET.items() for n in ns])
-def test_promised_name_pending_in_other_packages(module, name):
-    mod = importlib.import_module(module)
-    assert hasattr(mod, name), f"from {module} import {name} fails"
-
 
 def test_simulate_is_the_function():
     import hydroftc

@@ -1,4 +1,4 @@
-"""The ``hydroftc`` command (contract in ARCHITECTURE.md): list, run, analyze, report.
+"""The ``hydroftc`` command (contract in ARCHITECTURE.md): list, run, analyze, report, schema.
 
 Exit codes: 0 success; 2 invalid input (one line naming the field, no traceback);
 3 a run diverged (recorded in metrics.json, results kept); 130 interrupted (Ctrl-C: the
@@ -293,6 +293,18 @@ def report_cmd(out_dir: Path = typer.Argument(..., help="a run, sweep or benchma
     typer.echo(f"report in {path}")
 
 
+@app.command()
+def schema(as_json: bool = typer.Option(False, "--json", help="print the JSON schema")):
+    """The scenario reference: every field, its type, unit, default and equation
+    (docs/scenario-reference.md is this output)."""
+    from .reference import scenario_reference, scenario_schema
+
+    if as_json:
+        typer.echo(json.dumps(scenario_schema(), indent=2))
+    else:
+        typer.echo(scenario_reference())
+
+
 def _toml_ready(obj):
     if isinstance(obj, dict):
         return {k: _toml_ready(v) for k, v in obj.items()}
@@ -360,10 +372,10 @@ def _without_contact(report):
 def analysis_inputs(sc: Scenario):
     """Arm, operating poses (rad) and gains of a scenario for `hydroftc.analysis.analyze`."""
     from .control.trajectories import evaluate
-    from .model.library import get_model
+    from .scenario import arm_model
     from .simulate.runner import reference_channels
 
-    model = get_model(sc.arm)
+    model = arm_model(sc)
     arm = model.arm
     n = arm.n
     chans = reference_channels(sc, n)
