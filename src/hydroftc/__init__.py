@@ -4,8 +4,17 @@ Reproduces and extends Truong et al., "A Robust Observer for Sensor Faults Estim
 n-DOF Manipulator in Constrained Framework Environment" (IEEE Access).
 """
 
-from .scenario import Scenario as Scenario
-from .scenario import load_scenario as load_scenario
-from .simulate.runner import simulate as simulate
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _version
 
-__all__ = ["Scenario", "load_scenario", "simulate"]
+try:
+    __version__ = _version("hydroftc")
+except PackageNotFoundError:  # pragma: no cover (source tree without installation)
+    __version__ = "0+unknown"
+
+from .scenario import Scenario as Scenario  # noqa: E402
+from .scenario import load_scenario as load_scenario  # noqa: E402
+from .simulate.runner import simulate as simulate  # noqa: E402
+from .sweep import sweep as sweep  # noqa: E402
+
+__all__ = ["Scenario", "__version__", "load_scenario", "simulate", "sweep"]

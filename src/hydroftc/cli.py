@@ -1,4 +1,4 @@
-"""The ``hydroftc`` command (contract in ARCHITECTURE.md): list, run, analyze.
+"""The ``hydroftc`` command (contract in ARCHITECTURE.md): list, run, analyze, sweep, bench.
 
 Exit codes: 0 success; 2 invalid input (one line naming the field, no traceback);
 3 a run diverged (recorded in metrics.json, results kept).
@@ -165,6 +165,71 @@ def analysis_inputs(sc: Scenario):
           "offset": env.offset_m if env.enabled else None,
           "model_state": "estimated" if ob.model_state == "estimated" else "true"}
     return arm, poses, gains, kw
+
+
+@app.command("sweep")
+def sweep_cmd(spec: Path,
+              out: Path = typer.Option(..., "--out", help="output folder (resumes there)"),
+              workers: int = typer.Option(None, "--workers", help="local pool size "
+                                          "(default: the cores); Dask LocalCluster workers"),
+              dask: str = typer.Option(None, "--dask", help="scheduler address, or 'local' "
+                                       "for a LocalCluster"),
+              save_traces: bool = typer.Option(False, "--save-traces",
+                                               help="also write traces/<hash>.nc per point")):
+    """Run a sweep SPEC.toml: points/<hash>.json, runs.parquet, stats.parquet/.csv."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+
+    from .sweep import SweepSpecError, sweep
+
+    if workers is not None and workers < 1:
+        _fail("--workers: must be >= 1")
+    with Progress(*Progress.get_default_columns()[:-1], MofNCompleteColumn(), BarColumn(),
+                  TimeRemainingColumn(), transient=False) as bar:
+        task = bar.add_task("sweep", total=None)
+
+        def prog(done, total, eta):
+            bar.update(task, completed=done, total=total)
+
+        try:
+            res = sweep(spec, out, workers=workers, dask=dask, save_traces=save_traces,
+                        progress=prog, log=lambda m: bar.console.print(m, markup=False))
+        except SweepSpecError as err:
+            _fail(str(err))
+        except KeyboardInterrupt:
+            typer.echo("interrupted: finished points are kept; run again to resume", err=True)
+            raise typer.Exit(130) from None
+    typer.echo(f"{res.total} points: {res.skipped} skipped (already finished), {res.ran} run, "
+               f"{res.failed} failed, {res.diverged} diverged rows; table in {out}/runs.parquet")
+
+
+bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks: the sensor-fault catalogue.")
+app.add_typer(bench_app, name="bench")
+
+
+@bench_app.command("faults")
+def bench_faults_cmd(
+        out: Path = typer.Option(..., "--out", help="output folder (resumes there)"),
+        machine: str = typer.Option("case1", "--machine",
+                                    help="bundled base scenario: case1 (free motion, "
+                                         "encoders) or case2 (contact, force sensor)"),
+        runs: int = typer.Option(20, "--runs", help="runs per fault class"),
+        seed: int = typer.Option(0, "--seed", help="seed of the catalogue generator"),
+        t_end: float = typer.Option(None, "--t-end", help="horizon of every run, s"),
+        workers: int = typer.Option(None, "--workers", help="local pool size"),
+        dask: str = typer.Option(None, "--dask", help="scheduler address or 'local'")):
+    """The sensor-fault catalogue on a bundled machine and its scoreboard (estimator x class)."""
+    from .bench import bench_faults
+    from .sweep import SweepSpecError
+
+    if runs < 1:
+        _fail("--runs: must be >= 1")
+    try:
+        res = bench_faults(out, machine=machine, runs=runs, seed=seed, t_end=t_end,
+                           workers=workers, dask=dask, log=lambda m: typer.echo(m, err=True))
+    except (SweepSpecError, ScenarioError, ValueError) as err:
+        _fail(str(err))
+    typer.echo(res.markdown)
+    typer.echo(f"scoreboard in {out}/scoreboard.csv, heatmap in {out}/heatmap.png")
 
 
 if __name__ == "__main__":
