@@ -22,6 +22,15 @@ Profiles (``t' = t - onset``, zero before the onset and after ``end``):
 * drift: ``rate * t'`` (linear in time, unbounded)
 * intermittent: ``magnitude`` while ``t' mod period < duty * period``
 
+Kinds that depend on the reading (`nb_reading_fault`, applied by the sensor stage after the
+additive profiles above, from the onset to ``end``; gate ``always``, no rate limit):
+
+* gain: ``magnitude * true value`` (the reading is ``true * (1 + magnitude)``)
+* noise: ``magnitude * w_k``, extra white noise from the fault row's own counter-based
+  stream (the keys after the sensor channels' keys, `noise_keys`)
+* stuck: the reading freezes at its value at the onset; the fault is
+  ``held - true - regular noise`` (reading minus true value minus the channel's noise)
+
 Gates: ``always``; ``force_desired`` (the paper's (44): faulty only while the desired force
 is non-zero, the sensor reads its calibrated zero otherwise); ``contact`` (only while the end
 effector touches the wall). After the gate a rate limiter with ``ramp_time`` (time to
@@ -34,11 +43,16 @@ import numpy as np
 
 from ._jit import jit
 
-__all__ = ["FAULT_KINDS", "GATES", "SENSORS", "fault_row", "nb_fault_values", "nb_normal",
-           "noise_keys", "pressure_channel"]
+__all__ = ["FAULT_KINDS", "FAULT_STATE_COLS", "GATES", "SENSORS", "fault_row",
+           "nb_fault_values", "nb_normal", "nb_reading_fault", "noise_keys", "pressure_channel"]
 
 SENSORS = {"encoder": 0, "force": 1, "pressure": 2}
-FAULT_KINDS = {"step": 0, "ramp": 1, "sinusoid": 2, "drift": 3, "intermittent": 4}
+FAULT_KINDS = {"step": 0, "ramp": 1, "sinusoid": 2, "drift": 3, "intermittent": 4,
+               "stuck": 5, "gain": 6, "noise": 7}
+K_STUCK, K_GAIN, K_NOISE = 5, 6, 7
+#: Columns of the fault state per row (``fault_state`` has ``FAULT_STATE_COLS * n_faults``
+#: entries): rate limiter output, stuck-at "captured" flag, stuck-at held reading.
+FAULT_STATE_COLS = 3
 GATES = {"always": 0, "force_desired": 1, "contact": 2}
 
 (F_SENSOR, F_CHANNEL, F_KIND, F_GATE, F_ONSET, F_MAG, F_P1, F_P2, F_RAMP, F_END) = range(10)
@@ -91,6 +105,8 @@ def _profile(row, t):
         return 0.0
     kind = int(row[F_KIND])
     mag = row[F_MAG]
+    if kind >= K_STUCK:  # reading-dependent kinds: nb_reading_fault
+        return 0.0
     if kind == 0:
         return mag
     if kind == 1:
@@ -139,8 +155,52 @@ def nb_fault_values(faults, state, t, dt, force_desired_on, in_contact, enc, for
             pres[ch] += v
 
 
+@jit
+def _active(row, t):
+    tp = t - row[F_ONSET]
+    return not (tp < -EVENT_TOL * (1.0 + abs(row[F_ONSET])) or t >= row[F_END])
+
+
+@jit
+def nb_reading_fault(faults, state, keys, t, k, sensor, ch, truth, f, noise):
+    """Fault value of channel `ch` of `sensor` (0, 1, 2) after the reading-dependent kinds.
+
+    `f` is the channel's additive fault (`nb_fault_values`), `truth` its true value and
+    `noise` its regular noise sample at control sample `k`; the reading is then
+    ``truth + result + noise``. Gain and extra noise add first, then a stuck-at fault
+    freezes the reading at its value at the first active sample (held in `state`,
+    ``FAULT_STATE_COLS * n_faults``). `keys` (n_faults,) uint64: the rows' noise streams.
+    """
+    nf = faults.shape[0]
+    for r in range(nf):
+        row = faults[r]
+        if int(row[F_SENSOR]) != sensor or int(row[F_CHANNEL]) != ch:
+            continue
+        kind = int(row[F_KIND])
+        if kind < K_STUCK or not _active(row, t):
+            continue
+        if kind == K_GAIN:
+            f += row[F_MAG] * truth
+        elif kind == K_NOISE:
+            f += row[F_MAG] * nb_normal(keys[r], k)
+    for r in range(nf):
+        row = faults[r]
+        if int(row[F_SENSOR]) != sensor or int(row[F_CHANNEL]) != ch \
+                or int(row[F_KIND]) != K_STUCK or not _active(row, t):
+            continue
+        if state[nf + r] == 0.0:
+            state[2 * nf + r] = truth + f + noise
+            state[nf + r] = 1.0
+        f = state[2 * nf + r] - truth - noise
+    return f
+
+
 def noise_keys(seed: int, n_streams: int) -> np.ndarray:
-    """One independent 64-bit key per noise stream, spawned from ``SeedSequence(seed)``."""
+    """One independent 64-bit key per noise stream, spawned from ``SeedSequence(seed)``.
+
+    Child ``i`` does not depend on ``n_streams``, so appending streams (one per fault row of
+    kind ``noise`` after the 3n + 3 sensor channels) leaves the sensor channels' noise as it was.
+    """
     children = np.random.SeedSequence(seed).spawn(n_streams)
     return np.array([c.generate_state(1, np.uint64)[0] for c in children], dtype=np.uint64)
 

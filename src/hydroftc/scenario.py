@@ -130,12 +130,16 @@ class Fault(_Model):
     """One sensor fault. ``channel``: the joint index (0 = first active joint) for encoder
     and pressure faults, the axis 0..2 for the force sensor; pressure faults also name the
     ``chamber`` (1: head side A1, 2: rod side A2). Magnitudes: deg (encoder), N (force),
-    Pa (pressure); drift rates per second."""
+    Pa (pressure); drift rates per second. ``stuck``: the reading freezes at its value at
+    the onset (no magnitude); ``gain``: reading = true * (1 + magnitude), magnitude
+    dimensionless; ``noise``: extra white noise of standard deviation ``magnitude`` from
+    the onset. These three take gate ``always`` and no ``ramp_time_s``."""
 
     sensor: Literal["encoder", "force", "pressure"]
     channel: Annotated[int, Field(ge=0)]
     chamber: Literal[1, 2] | None = None
-    kind: Literal["step", "ramp", "sinusoid", "drift", "intermittent"] = "step"
+    kind: Literal["step", "ramp", "sinusoid", "drift", "intermittent", "stuck", "gain",
+                  "noise"] = "step"
     onset_s: NonNeg = 0.0
     magnitude: Finite = 0.0  # deg (encoder), N (force) or Pa (pressure); drift: per s
     duration_s: NonNeg = 0.0  # ramp: time to reach the magnitude
@@ -158,6 +162,11 @@ class Fault(_Model):
             raise ValueError("frequency_hz must be > 0 for a sinusoid fault")
         if self.kind == "intermittent" and self.period_s <= 0:
             raise ValueError("period_s must be > 0 for an intermittent fault")
+        if self.kind in ("stuck", "gain", "noise"):
+            if self.gate != "always" or self.ramp_time_s != 0.0:
+                raise ValueError(f"a {self.kind} fault takes gate 'always' and no ramp_time_s")
+            if self.kind == "noise" and self.magnitude < 0:
+                raise ValueError("magnitude (standard deviation) of a noise fault must be >= 0")
         if self.end_s <= self.onset_s:
             raise ValueError("end_s must be after onset_s")
         return self

@@ -35,7 +35,7 @@ from ..estimation.detector import nb_detector_step, nb_jump_hold_step
 from ..estimation.ekf import nb_ekf_step
 from ..estimation.eso import nb_eso_step, nb_leakage_step
 from ..estimation.levant import nb_levant_step
-from ..faults import nb_fault_values, nb_normal
+from ..faults import nb_fault_values, nb_normal, nb_reading_fault
 from ..model.arm import (
     nb_bias,
     nb_cholesky_solve,
@@ -104,7 +104,7 @@ class KernelInput(NamedTuple):
     settings: np.ndarray  # float64 (N_SETTINGS,)
     sig_off: np.ndarray  # int64 signal offsets
     damp_m: np.ndarray  # (n,) joint friction of the nominal model
-    noise_keys: np.ndarray  # uint64 (3n + 3,): streams of encoders, pressures P1, P2, force
+    noise_keys: np.ndarray  # uint64 (3n + 3 + n_faults,): encoders, pressures P1, P2, force, fault rows
     noise_sigma: np.ndarray  # (3n + 3,) standard deviations: rad, Pa, N (same order)
 
 
@@ -122,7 +122,7 @@ class KernelBuffers(NamedTuple):
     det_st: tuple  # DetectorState
     ekf_st: tuple  # EkfState (reset by the runner)
     wk_ekf: tuple  # ArmWork for the EKF
-    fault_state: np.ndarray  # (n_faults,)
+    fault_state: np.ndarray  # (FAULT_STATE_COLS * n_faults,)
     pm: np.ndarray  # (2n,) measured chamber pressures [P1 (n), P2 (n)], Pa
     fp: np.ndarray  # (2n,) true pressure-sensor faults, Pa
     M: np.ndarray  # (n, n)
@@ -214,20 +214,29 @@ def _sense(inp, buf, k, t, h, fd_on, y, fm, f1, f2):
     nb_fault_values(inp.faults, buf.fault_state, t, h, fd_on, in_contact, f1, f2, buf.fp)
     keys = inp.noise_keys
     sig = inp.noise_sigma
+    fkeys = keys[3 * n + 3:]  # one stream per fault row (kind "noise")
+    fs = buf.fault_state
     for j in range(n):
+        e = sig[j] * nb_normal(keys[j], k) if sig[j] > 0.0 else 0.0
+        f1[j] = nb_reading_fault(inp.faults, fs, fkeys, t, k, 0, j, x[j], f1[j], e)
         y[j] = x[j] + f1[j]
         if sig[j] > 0.0:
-            y[j] += sig[j] * nb_normal(keys[j], k)
+            y[j] += e
     for c in range(2 * n):
         s = n + c
+        e = sig[s] * nb_normal(keys[s], k) if sig[s] > 0.0 else 0.0
+        buf.fp[c] = nb_reading_fault(inp.faults, fs, fkeys, t, k, 2, c, x[2 * n + c],
+                                     buf.fp[c], e)
         buf.pm[c] = x[2 * n + c] + buf.fp[c]
         if sig[s] > 0.0:
-            buf.pm[c] += sig[s] * nb_normal(keys[s], k)
+            buf.pm[c] += e
     for a in range(3):
         s = 3 * n + a
+        e = sig[s] * nb_normal(keys[s], k) if sig[s] > 0.0 else 0.0
+        f2[a] = nb_reading_fault(inp.faults, fs, fkeys, t, k, 1, a, pw.F[a], f2[a], e)
         fm[a] = pw.F[a] + f2[a]
         if sig[s] > 0.0:
-            fm[a] += sig[s] * nb_normal(keys[s], k)
+            fm[a] += e
 
 
 @jit

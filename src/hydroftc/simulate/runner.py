@@ -34,7 +34,7 @@ from ..estimation.detector import JumpHoldGains, make_detector
 from ..estimation.ekf import EkfGains, make_ekf, reset
 from ..estimation.eso import MODEL_STATES, EsoGains, LeakageGains, discretise_eso
 from ..estimation.levant import levant_gains
-from ..faults import fault_row, noise_keys, pressure_channel
+from ..faults import FAULT_STATE_COLS, fault_row, noise_keys, pressure_channel
 from ..model.arm import joint_damping, make_arm_work
 from ..model.environment import Wall
 from ..model.hydraulics import actuator_table
@@ -86,7 +86,8 @@ def reference_channels(sc: Scenario, n: int) -> list[np.ndarray]:
 def _fault_table(sc: Scenario, n: int) -> np.ndarray:
     rows = []
     for f in sc.faults:
-        scale = np.deg2rad(1.0) if f.sensor == "encoder" else 1.0
+        # gain magnitudes are relative (dimensionless); the others carry the sensor's unit
+        scale = np.deg2rad(1.0) if f.sensor == "encoder" and f.kind != "gain" else 1.0
         channel = pressure_channel(f.channel, f.chamber, n) if f.sensor == "pressure" \
             else f.channel
         rows.append(fault_row(
@@ -230,7 +231,8 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
                          jacobian_every=ek.jacobian_every)
     ekf_params, _ = make_ekf(ekf_gains, sigma_enc_assumed, h, n, model.arm.data)
     # one noise stream per sensor channel: encoders (n), pressures P1, P2 (2n), force (3)
-    keys = noise_keys(sc.noise.seed, 3 * n + 3)
+    # then one per fault row (kind "noise"); the first 3n + 3 do not depend on the faults
+    keys = noise_keys(sc.noise.seed, 3 * n + 3 + len(sc.faults))
     nz = sc.noise
     sigma = np.concatenate([np.full(n, np.deg2rad(nz.encoder_deg)),
                             np.full(2 * n, nz.pressure_Pa), np.full(3, nz.force_N)])
@@ -288,7 +290,7 @@ def _buffers(setup: SimulationSetup, inp) -> K.KernelBuffers:
         wk_ik=make_arm_work(N, n), x=setup.x0.copy(), u=z(n), z=z((n, 3)), zf2=z(3),
         zl=z((n, 2)), lev=z((n, order + 1)), imp_st=z(9), det_st=det_state,
         ekf_st=ekf_state, wk_ekf=make_arm_work(N, n),
-        fault_state=z(inp.faults.shape[0]), pm=z(2 * n), fp=z(2 * n), M=z((n, n)), C=z((n, n)), L=z((n, n)),
+        fault_state=z(FAULT_STATE_COLS * inp.faults.shape[0]), pm=z(2 * n), fp=z(2 * n), M=z((n, n)), C=z((n, n)), L=z((n, n)),
         J=z((3, n)), vn=z((14, n)), ve=z((6, n)), v3=z((12, 3)),
         ctrl=z((6, n)), out=np.full((setup.n_save, setup.width), np.nan),
         status=np.zeros(3, dtype=np.int64), t_fail=z(1))
