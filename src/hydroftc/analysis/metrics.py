@@ -89,6 +89,10 @@ _FIGURES = (
     "force_missed_detections",
     "false_alarms_total",
     "missed_detections_total",
+    "force_fault_estimate_rmse_after_onset_N",
+    "force_fault_estimate_max_error_after_onset_N",
+    "isolation_errors",
+    "isolated",
 )
 
 
@@ -266,6 +270,37 @@ def _channel_scores(
     return det, false_alarms, missed
 
 
+def _isolation(t: np.ndarray, flags: list[np.ndarray], active: list[np.ndarray],
+               zero: list[np.ndarray], tol: float) -> tuple[int, bool | None]:
+    """Isolation errors and whether the first flag after the first onset is on a faulty
+    channel (FDI benchmarks' isolation score).
+
+    Channels ``c`` (encoders, force sensor): ``flags[c]`` 0/1, ``active[c]`` / ``zero[c]``
+    where its true fault is non-zero / zero. An *isolation error* is a rising edge of a
+    channel's flag at a sample where that channel is healthy and another one is faulty
+    (it is also a false alarm). ``isolated``: ``None`` when no channel is ever faulty or
+    no flag rises after the first onset; else whether the earliest rising edge at or after
+    the first onset (over all channels) is on a channel that is faulty at that sample.
+    """
+    if not flags:
+        return 0, None
+    act = np.array(active)
+    n_act = act.sum(axis=0)
+    errors = 0
+    first_edge: tuple[float, bool] | None = None
+    onsets = np.flatnonzero(n_act > 0)
+    t_on = float(t[onsets[0]]) if onsets.size else None
+    for c, flag in enumerate(flags):
+        edges = _rising_edges(flag)
+        others = (n_act - act[c]) > 0
+        errors += int(np.sum(zero[c][edges] & others[edges]))
+        if t_on is not None:
+            after = edges[t[edges] >= t_on - tol]
+            if after.size and (first_edge is None or t[after[0]] < first_edge[0]):
+                first_edge = (float(t[after[0]]), bool(act[c][after[0]]))
+    return errors, (None if first_edge is None else first_edge[1])
+
+
 def variant_oracle(ds: xr.Dataset) -> dict[str, bool]:
     """Per variant: does it read a plant-true quantity (an oracle, simulation only)?
 
@@ -311,7 +346,10 @@ def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
         ``false_alarms``, ``missed_detections`` (per joint); when it has
         ``force_fault_detected``: ``force_detection_time_s``, ``force_false_alarms``,
         ``force_missed_detections``; and ``false_alarms_total``,
-        ``missed_detections_total`` (encoders plus force sensor). A diverged variant has
+        ``missed_detections_total`` (encoders plus force sensor), ``isolation_errors``
+        and ``isolated`` (`_isolation`); ``force_fault_estimate_rmse_after_onset_N`` and
+        ``force_fault_estimate_max_error_after_onset_N`` (from the force-fault onset +
+        1 s to the end). A diverged variant has
         ``None`` for all of these figures. See the module docstring for the definitions.
     """
     t = np.asarray(ds["time"].values, dtype=float)
@@ -403,6 +441,8 @@ def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
         m["force_fault_estimate_rmse_N"] = None
         m["force_fault_estimate_max_error_N"] = None
         m["force_fault_estimate_rmse_while_active_N"] = None
+        m["force_fault_estimate_rmse_after_onset_N"] = None
+        m["force_fault_estimate_max_error_after_onset_N"] = None
         if ff_axis is not None and "fault_force_est" in ds.data_vars:
             ff = _get(ds, "fault_force", v, ("time", "axis"))[:, ff_axis]
             ffe = _get(ds, "fault_force_est", v, ("time", "axis"))[:, ff_axis]
@@ -412,10 +452,16 @@ def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
                 m["force_fault_estimate_rmse_N"] = _rms(ffe - ff)
                 m["force_fault_estimate_max_error_N"] = _maxabs(ffe - ff)
                 m["force_fault_estimate_rmse_while_active_N"] = _rms((ffe - ff)[active])
+                w = t >= m["force_fault_onset_s"] + FAULT_SETTLE_S - tol
+                m["force_fault_estimate_rmse_after_onset_N"] = _rms((ffe - ff)[w])
+                m["force_fault_estimate_max_error_after_onset_N"] = _maxabs((ffe - ff)[w])
 
         # --- fault detection: encoders, force sensor
         totals_fa: list[int] = []
         totals_md: list[int] = []
+        iso_flags: list[np.ndarray] = []
+        iso_act: list[np.ndarray] = []
+        iso_zero: list[np.ndarray] = []
         flag = _get(ds, "fault_detected", v, ("time", "joint"))
         if flag is not None:
             det: list[float | None] = []
@@ -429,6 +475,9 @@ def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
                 act = np.isfinite(fj) & (fj != 0.0)
                 zero = np.isfinite(fj) & (fj == 0.0)
                 d, a, k = _channel_scores(t, flag[:, j], act, zero, on[j], spacing, tol)
+                iso_flags.append(flag[:, j])
+                iso_act.append(act)
+                iso_zero.append(zero)
                 det.append(d)
                 fa.append(a)
                 md.append(k)
@@ -449,6 +498,9 @@ def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
                 act = ~zero
             onset = float(t[np.flatnonzero(act)[0]]) if np.any(act) else None
             d, a, k = _channel_scores(t, fflag, act, zero, onset, spacing, tol)
+            iso_flags.append(fflag)
+            iso_act.append(act)
+            iso_zero.append(zero)
             m["force_detection_time_s"] = d
             m["force_false_alarms"] = a
             m["force_missed_detections"] = k
@@ -457,6 +509,8 @@ def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
         if flag is not None or "force_fault_detected" in ds.data_vars:
             m["false_alarms_total"] = int(sum(totals_fa))
             m["missed_detections_total"] = int(sum(totals_md))
+            m["isolation_errors"], m["isolated"] = _isolation(t, iso_flags, iso_act,
+                                                              iso_zero, tol)
 
         if m["status"] == "diverged":  # no figures: status, time and message only
             for key in _FIGURES:

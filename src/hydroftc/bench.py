@@ -1,0 +1,380 @@
+"""The sensor-fault benchmark: a seeded fault catalogue by class, FDI scores, scoreboard.
+
+    res = bench_faults("out/bench", machine="case1", runs=20, seed=0)
+    res.scoreboard   # estimator x fault class: detection delay, missed rate, ...
+
+`catalogue` draws ``runs`` scenarios per fault class (`CLASSES`, ranges in `RANGES`) on a
+bundled machine: the machine's scenario with its faults replaced by the drawn ones, and
+with drawn noise and model mismatch (`NUISANCE`). Every estimator of hydroftc runs on each
+(`ESTIMATOR_VARIANTS`, all with ``feedback = "estimated"``). The runs go through `sweep`
+(local pool or Dask, resumable); `score_runs` turns the per-run metrics
+(`analysis.metrics.compute_metrics`) into the benchmark's scores per run and
+`scoreboard` aggregates them per estimator x class. docs/benchmark.md defines every
+class, range and score.
+
+Onsets are drawn in ``[0.3, 0.5] * t_end`` (class ``enc_at_t0``: at 0), so a run has at
+least half its horizon after the onset; ``t_end`` defaults to the machine's horizon.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .sweep import SweepSpec, binomial_ci, sweep
+
+__all__ = ["CLASSES", "ESTIMATOR_VARIANTS", "NUISANCE", "RANGES", "BenchResult",
+           "bench_faults", "catalogue", "heatmap", "score_runs", "scoreboard"]
+
+#: The estimators benchmarked: variant name -> variant (all feed their estimates back).
+#: The paper's ESO runs with its model at the measured state (``model_state =
+#: "measured"``), so that no variant reads plant-true quantities (no oracle).
+ESTIMATOR_VARIANTS: dict[str, dict[str, str]] = {
+    "paper_eso": {"label": "paper ESO (13), model at the measured state",
+                  "estimator": "paper_eso", "feedback": "estimated",
+                  "model_state": "measured"},
+    "jump_hold": {"label": "hydroftc jump-hold observer", "estimator": "jump_hold",
+                  "feedback": "estimated"},
+    "gravity_ekf": {"label": "hydroftc gravity-referenced EKF", "estimator": "gravity_ekf",
+                    "feedback": "estimated"},
+}
+
+#: Fault classes per machine (case1: free motion; case2: contact with the wall).
+CLASSES: dict[str, list[str]] = {
+    "case1": ["fault_free", "enc_step", "enc_ramp", "enc_drift", "enc_sinusoid",
+              "enc_intermittent", "enc_stuck", "enc_gain", "enc_noise", "enc_at_t0",
+              "enc_two_joints", "pressure_offset", "pressure_drift"],
+    "case2": ["fault_free", "force_step", "force_drift", "force_gain", "force_stuck",
+              "pressure_offset", "pressure_drift", "enc_step"],
+}
+
+#: Documented ranges of the drawn fault parameters (uniform; a sign is drawn with equal
+#: probability where a range says "+-"). Units: deg, deg/s (encoders), N, N/s (force), Pa,
+#: Pa/s (pressure); gain is relative.
+RANGES: dict[str, dict[str, Any]] = {
+    "enc_step": {"magnitude": ("+-", 2.0, 10.0)},
+    "enc_ramp": {"magnitude": ("+-", 2.0, 10.0), "duration_s": (0.5, 2.0)},
+    "enc_drift": {"magnitude": ("+-", 0.5, 3.0)},
+    "enc_sinusoid": {"magnitude": (2.0, 10.0), "frequency_hz": (0.5, 5.0)},
+    "enc_intermittent": {"magnitude": ("+-", 2.0, 10.0), "period_s": (0.2, 1.0),
+                         "duty": (0.3, 0.7)},
+    "enc_stuck": {},
+    "enc_gain": {"magnitude": ("+-", 0.02, 0.1)},
+    "enc_noise": {"magnitude": (0.1, 1.0)},
+    "enc_at_t0": {"magnitude": ("+-", 2.0, 10.0)},
+    "enc_two_joints": {"magnitude": ("+-", 2.0, 10.0)},
+    "force_step": {"magnitude": ("+-", 2.0, 10.0)},
+    "force_drift": {"magnitude": ("+-", 0.5, 3.0)},
+    "force_gain": {"magnitude": ("+-", 0.05, 0.2)},
+    "force_stuck": {},
+    "pressure_offset": {"magnitude": ("+-", 2e5, 1e6)},
+    "pressure_drift": {"magnitude": ("+-", 5e4, 2e5)},
+    "fault_free": {},
+}
+
+#: Nuisance axes drawn for every run (fault-free runs included): noise and model error.
+NUISANCE: dict[str, tuple[float, float]] = {
+    "noise.encoder_deg": (0.0, 0.02),
+    "noise.force_N": (0.0, 0.1),
+    "model_mismatch.mass_scale": (0.9, 1.1),
+    "model_mismatch.leakage_scale": (0.5, 2.0),
+}
+
+_KINDS = {"step": "step", "ramp": "ramp", "drift": "drift", "sinusoid": "sinusoid",
+          "intermittent": "intermittent", "stuck": "stuck", "gain": "gain",
+          "noise": "noise", "at_t0": "step", "two_joints": "step", "offset": "step"}
+ONSET_WINDOW = (0.3, 0.5)  # fraction of t_end
+
+
+def _draw(rng: np.random.Generator, spec: tuple) -> float:
+    if spec[0] == "+-":
+        return float(rng.choice([-1.0, 1.0]) * rng.uniform(spec[1], spec[2]))
+    return float(rng.uniform(spec[0], spec[1]))
+
+
+def _machine(machine: str):
+    from .scenario import load_scenario
+
+    if machine not in CLASSES:
+        raise ValueError(f"--machine: {machine!r} is not one of {sorted(CLASSES)}")
+    return load_scenario(machine)
+
+
+def catalogue(machine: str = "case1", runs: int = 20, seed: int = 0,
+              t_end: float | None = None) -> list[dict[str, Any]]:
+    """The catalogue's points (sweep ``list`` mode): faults, nuisance values and ``meta.*``
+    columns (class, sensor, faulty channels, onset). Deterministic for a seed: class ``k``
+    draws from ``default_rng([seed, k])``, so the runs of a class do not depend on the
+    other classes or on a larger ``runs`` (the first ``runs`` draws are the same)."""
+    base = _machine(machine)
+    horizon = float(t_end if t_end is not None else base.time.t_end)
+    n = 2  # active joints of the bundled arm
+    force_axis = "xyz".index(base.trajectory.force.axis)
+    points = []
+    for k, cls in enumerate(CLASSES[machine]):
+        rng = np.random.default_rng([seed, k])
+        for r in range(runs):
+            p: dict[str, Any] = {key: float(rng.uniform(*rg)) for key, rg in NUISANCE.items()}
+            p["noise.seed"] = int(rng.integers(0, 2**31 - 1))
+            onset = 0.0 if cls == "enc_at_t0" else round(
+                float(rng.uniform(*ONSET_WINDOW)) * horizon, 4)
+            faults: list[dict[str, Any]] = []
+            channels: list[int] = []
+            sensor = "none"
+            if cls != "fault_free":
+                sensor_key, kind_key = cls.split("_", 1)
+                sensor = {"enc": "encoder", "force": "force", "pressure": "pressure"}[
+                    sensor_key]
+                kind = _KINDS[kind_key]
+                f: dict[str, Any] = {"sensor": sensor, "kind": kind, "onset_s": onset}
+                for name, rg in RANGES[cls].items():
+                    f[name] = _draw(rng, rg)
+                if sensor == "encoder":
+                    ch = int(rng.integers(0, n))
+                elif sensor == "force":
+                    ch = force_axis
+                else:
+                    ch = int(rng.integers(0, n))
+                    f["chamber"] = int(rng.integers(1, 3))
+                f["channel"] = ch
+                channels = [ch]
+                faults.append(f)
+                if cls == "enc_two_joints":
+                    other = 1 - ch
+                    faults.append({"sensor": "encoder", "kind": "step", "channel": other,
+                                   "onset_s": round(float(rng.uniform(*ONSET_WINDOW))
+                                                    * horizon, 4),
+                                   "magnitude": _draw(rng, RANGES[cls]["magnitude"])})
+                    channels = sorted([ch, other])
+            p["faults"] = faults
+            p["meta.class"] = cls
+            p["meta.run"] = r
+            p["meta.sensor"] = sensor
+            p["meta.channels"] = json.dumps(channels)
+            p["meta.onset_s"] = onset if faults else None
+            points.append(p)
+    return points
+
+
+def bench_spec(machine: str = "case1", runs: int = 20, seed: int = 0,
+               t_end: float | None = None) -> SweepSpec:
+    """The catalogue as a sweep spec (list mode; the estimators as variants)."""
+    fixed: dict[str, Any] = {"variants": ESTIMATOR_VARIANTS}
+    if t_end is not None:
+        fixed["time.t_end"] = float(t_end)
+    return SweepSpec(base=machine, mode="list", set=fixed,
+                     points=catalogue(machine, runs, seed, t_end),
+                     group_by=["meta.class"])
+
+
+# ----------------------------------------------------------------------------- scores
+
+
+def _num(x: Any) -> float | None:
+    if x is None:
+        return None
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+def score_runs(table, joints: tuple[str, ...] = ("joint2", "joint3")):
+    """The benchmark's scores, one row per (run, estimator), from a sweep table.
+
+    Columns: ``class``, ``estimator``, ``run``, ``diverged`` (bool), ``detection_delay_s``
+    (the faulty channel's first rising flag at or after the onset, minus the onset; with
+    two faulty channels the later of the two; NaN when missed or not monitored),
+    ``missed`` (1.0 a monitored fault never flagged, 0.0 flagged, NaN for fault-free or
+    unmonitored runs: the estimators flag encoders and the force sensor, not pressure
+    sensors), ``false_alarms`` (rising flags where that channel's true fault is zero, all
+    channels), ``false_alarms_per_h`` (per hour of run time), ``isolation_errors``,
+    ``isolated`` (1.0 / 0.0 / NaN), ``fault_rmse`` and ``fault_max_error`` (estimate vs
+    true fault of the faulty channel from its onset + 1 s: deg for encoders, N for the
+    force sensor), ``tracking_rmse`` (mean joint RMSE in deg, t >= 1 s) and
+    ``force_rmse_N`` (contact). A diverged run has NaN figures.
+    """
+    import pandas as pd
+
+    rows = []
+    for _, r in table.iterrows():
+        cls = r["meta.class"]
+        sensor = r["meta.sensor"]
+        chans = json.loads(r["meta.channels"]) if isinstance(r["meta.channels"], str) else []
+        t_end = _num(r.get("t_end")) or float("nan")
+        diverged = r["status"] != "ok"
+        row: dict[str, Any] = {"class": cls, "estimator": r["variant"],
+                               "run": int(r["meta.run"]), "point": int(r["point"]),
+                               "diverged": bool(diverged)}
+        nan = float("nan")
+        delay = nan
+        missed = nan
+        fe = fmax = nan
+        if not diverged and sensor == "encoder":
+            ds = [_num(r.get(f"detection_time_s_{joints[c]}")) for c in chans]
+            missed = 1.0 if any(d is None for d in ds) else 0.0
+            delay = max(ds) if missed == 0.0 else nan
+            fe = float(np.mean([_num(r.get(f"fault_estimate_rmse_deg_{joints[c]}")) or nan
+                                for c in chans]))
+            fmax = float(np.max([_num(r.get(
+                f"fault_estimate_max_error_after_onset_deg_{joints[c]}")) or nan
+                for c in chans]))
+        elif not diverged and sensor == "force":
+            d = _num(r.get("force_detection_time_s"))
+            missed = 1.0 if d is None else 0.0
+            delay = d if d is not None else nan
+            fe = _num(r.get("force_fault_estimate_rmse_after_onset_N")) or nan
+            fmax = _num(r.get("force_fault_estimate_max_error_after_onset_N")) or nan
+        fa = _num(r.get("false_alarms_total")) if not diverged else None
+        iso = r.get("isolated")
+        track = [_num(r.get(f"joint_rmse_deg_{j}")) for j in joints]
+        row.update(
+            detection_delay_s=delay, missed=missed,
+            false_alarms=nan if fa is None else fa,
+            false_alarms_per_h=nan if fa is None else fa / t_end * 3600.0,
+            isolation_errors=nan if diverged else (_num(r.get("isolation_errors")) or 0.0),
+            isolated=nan if diverged or iso is None or (isinstance(iso, float)
+                                                       and math.isnan(iso))
+            else float(bool(iso)),
+            fault_rmse=fe, fault_max_error=fmax,
+            tracking_rmse=nan if diverged or any(x is None for x in track)
+            else float(np.mean(track)),
+            force_rmse_N=nan if diverged else (_num(r.get("force_rmse_N")) or nan))
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _rate(x) -> tuple[float, int, float, float]:
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    k = int(np.sum(x > 0.5))
+    lo, hi = binomial_ci(k, x.size)
+    return (k / x.size if x.size else math.nan, x.size, lo, hi)
+
+
+def scoreboard(scores):
+    """Aggregate per estimator x class: ``runs``, ``diverged_rate``, ``missed_rate`` (with
+    Wilson 95 % bounds), median and mean ``detection_delay_s`` (detected runs),
+    ``false_alarms_per_h`` (mean), ``isolation_error_rate`` (runs with at least one),
+    ``isolated_rate``, mean ``fault_rmse``, ``fault_max_error``, ``tracking_rmse``,
+    ``force_rmse_N``."""
+    import pandas as pd
+
+    rows = []
+    for (est, cls), g in scores.groupby(["estimator", "class"], sort=False):
+        miss, n_m, lo, hi = _rate(g["missed"])
+        div, _, _, _ = _rate(g["diverged"].astype(float))
+        iso_err, _, _, _ = _rate((g["isolation_errors"] > 0).astype(float).where(
+            g["isolation_errors"].notna()))
+        isolated, _, _, _ = _rate(g["isolated"])
+        d = g["detection_delay_s"].to_numpy(float)
+        d = d[np.isfinite(d)]
+
+        def mean(c, _g=g):
+            v = _g[c].to_numpy(float)
+            v = v[np.isfinite(v)]
+            return float(v.mean()) if v.size else math.nan
+
+        rows.append({"estimator": est, "class": cls, "runs": len(g),
+                     "diverged_rate": div, "missed_rate": miss, "missed_n": n_m,
+                     "missed_ci_low": lo, "missed_ci_high": hi,
+                     "detection_delay_median_s": float(np.median(d)) if d.size else math.nan,
+                     "detection_delay_mean_s": float(d.mean()) if d.size else math.nan,
+                     "false_alarms_per_h": mean("false_alarms_per_h"),
+                     "isolation_error_rate": iso_err, "isolated_rate": isolated,
+                     "fault_rmse": mean("fault_rmse"),
+                     "fault_max_error": mean("fault_max_error"),
+                     "tracking_rmse": mean("tracking_rmse"),
+                     "force_rmse_N": mean("force_rmse_N")})
+    return pd.DataFrame(rows)
+
+
+def markdown_table(board) -> str:
+    """The scoreboard as a Markdown table (one row per estimator x class)."""
+    def f(x, spec=".3g"):
+        return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
+
+    head = ("| class | estimator | runs | diverged | missed (95 % CI) | delay median s | "
+            "FA/h | isol. err | fault RMSE | fault max | tracking RMSE deg |")
+    lines = [head, "|" + "---|" * 11]
+    for _, r in board.sort_values(["class", "estimator"]).iterrows():
+        miss = "-" if math.isnan(r["missed_rate"]) else (
+            f"{r['missed_rate']:.2f} ({r['missed_ci_low']:.2f}-{r['missed_ci_high']:.2f})")
+        lines.append(f"| {r['class']} | {r['estimator']} | {r['runs']} | "
+                     f"{f(r['diverged_rate'], '.2f')} | {miss} | "
+                     f"{f(r['detection_delay_median_s'])} | {f(r['false_alarms_per_h'])} | "
+                     f"{f(r['isolation_error_rate'], '.2f')} | {f(r['fault_rmse'])} | "
+                     f"{f(r['fault_max_error'])} | {f(r['tracking_rmse'])} |")
+    return "\n".join(lines)
+
+
+def heatmap(board, path: str | Path | None = None):
+    """Estimator x class heatmaps (missed rate, median detection delay, fault-estimate
+    RMSE); returns the figure and saves it to `path` when given."""
+    from matplotlib.figure import Figure
+
+    panels = [("missed_rate", "missed-detection rate", "viridis_r"),
+              ("detection_delay_median_s", "median detection delay [s]", "magma_r"),
+              ("fault_rmse", "fault-estimate RMSE (deg | N)", "cividis_r")]
+    ests = list(dict.fromkeys(board["estimator"]))
+    classes = list(dict.fromkeys(board["class"]))
+    fig = Figure(figsize=(1.0 + 0.75 * len(classes), 1.2 + 1.1 * len(ests) * len(panels)),
+                 layout="constrained")
+    axes = fig.subplots(len(panels), 1, squeeze=False)[:, 0]
+    for ax, (col, title, cmap) in zip(axes, panels, strict=True):
+        grid = np.full((len(ests), len(classes)), np.nan)
+        for _, r in board.iterrows():
+            grid[ests.index(r["estimator"]), classes.index(r["class"])] = r[col]
+        im = ax.imshow(grid, cmap=cmap, aspect="auto")
+        ax.set_xticks(range(len(classes)), classes, rotation=45, ha="right", fontsize=8)
+        ax.set_yticks(range(len(ests)), ests, fontsize=8)
+        ax.set_title(title, fontsize=9)
+        for i in range(len(ests)):
+            for j in range(len(classes)):
+                if np.isfinite(grid[i, j]):
+                    ax.text(j, i, f"{grid[i, j]:.2g}", ha="center", va="center", fontsize=7,
+                            color="w")
+        fig.colorbar(im, ax=ax, shrink=0.8)
+    if path is not None:
+        fig.savefig(path, dpi=120)
+    return fig
+
+
+@dataclass
+class BenchResult:
+    """What `bench_faults` returns."""
+
+    table: Any  # the sweep table (per run and estimator, metrics)
+    scores: Any  # `score_runs`
+    scoreboard: Any  # `scoreboard`
+    markdown: str
+    sweep: Any  # SweepResult
+
+
+def bench_faults(out: str | Path, *, machine: str = "case1", runs: int = 20, seed: int = 0,
+                 t_end: float | None = None, workers: int | None = None,
+                 dask: str | None = None, log: Callable[[str], None] | None = None,
+                 progress: Callable[[int, int, float | None], None] | None = None,
+                 ) -> BenchResult:
+    """Run the catalogue (resumable) and write ``scores.parquet``, ``scoreboard.csv``,
+    ``scoreboard.md`` and ``heatmap.png`` into `out` next to the sweep's files."""
+    out = Path(out)
+    spec = bench_spec(machine, runs, seed, t_end)
+    res = sweep(spec, out, workers=workers, dask=dask, log=log, progress=progress)
+    table = res.table
+    scores = score_runs(table)
+    board = scoreboard(scores)
+    md = markdown_table(board)
+    scores.to_parquet(out / "scores.parquet", index=False)
+    board.to_csv(out / "scoreboard.csv", index=False)
+    (out / "scoreboard.md").write_text(
+        f"# Scoreboard: {machine}, {runs} runs per class, seed {seed}\n\n{md}\n")
+    heatmap(board, out / "heatmap.png")
+    return BenchResult(table, scores, board, md, res)

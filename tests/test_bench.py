@@ -1,0 +1,184 @@
+"""The sensor-fault benchmark: scores on hand-made traces with known answers, the catalogue
+(deterministic for a seed, every class), and a tiny end-to-end bench run."""
+
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+import xarray as xr
+from typer.testing import CliRunner
+
+from hydroftc.analysis.metrics import compute_metrics
+from hydroftc.bench import CLASSES, bench_spec, catalogue, score_runs, scoreboard
+from hydroftc.cli import app
+from hydroftc.sweep import expand, flatten_metrics
+
+DEG = math.pi / 180.0
+JOINTS = ("joint2", "joint3")
+
+
+def hand_ds(t_end=4.0, dt=1e-3):
+    """Two joints, force sensor; all zero; sample k is t = k ms."""
+    n = round(t_end / dt) + 1
+    t = np.arange(n) * dt
+    z = np.zeros((1, n, 2))
+    za = np.zeros((1, n, 3))
+    data = {k: (("variant", "time", "joint"), z.copy(), {"units": "rad"})
+            for k in ("q", "q_desired", "fault_encoder", "fault_encoder_est")}
+    data["fault_detected"] = (("variant", "time", "joint"), z.copy(), {"units": "1"})
+    data |= {k: (("variant", "time", "axis"), za.copy(), {"units": "N"})
+             for k in ("force", "force_desired", "fault_force", "fault_force_est")}
+    data["force_fault_detected"] = (("variant", "time"), np.zeros((1, n)), {"units": "1"})
+    return xr.Dataset(data, coords={"variant": ["est"], "time": t, "joint": list(JOINTS),
+                                    "axis": ["x", "y", "z"]},
+                      attrs={"dt": dt, "t_end": t_end, "status": json.dumps(
+                          {"est": {"status": "ok", "message": "", "time": None}})})
+
+
+def _score(ds, cls="enc_step", sensor="encoder", channels=(0,)):
+    m = compute_metrics(ds)
+    row = {"point": 0, "meta.class": cls, "meta.run": 0, "meta.sensor": sensor,
+           "meta.channels": json.dumps(list(channels)), "t_end": float(ds.attrs["t_end"]),
+           "variant": "est", **flatten_metrics(m["variants"]["est"], m["joints"])}
+    return m["variants"]["est"], score_runs(pd.DataFrame([row])).iloc[0]
+
+
+def test_a_flag_12_ms_after_the_onset_scores_12_ms():
+    ds = hand_ds()
+    ds["fault_encoder"].values[0, 1000:, 0] = 5 * DEG
+    ds["fault_encoder_est"].values[0, 1000:, 0] = 4 * DEG  # 1 deg estimate error
+    ds["fault_detected"].values[0, 1012:, 0] = 1.0
+    m, s = _score(ds)
+    assert m["detection_time_s"][0] == pytest.approx(0.012, abs=1e-12)
+    assert s["detection_delay_s"] == pytest.approx(0.012, abs=1e-12)
+    assert s["missed"] == 0.0 and s["false_alarms"] == 0 and s["isolation_errors"] == 0
+    assert s["isolated"] == 1.0
+    assert s["fault_rmse"] == pytest.approx(1.0) and s["fault_max_error"] == pytest.approx(1.0)
+
+
+def test_flag_on_a_healthy_channel_is_a_false_alarm_and_an_isolation_error():
+    ds = hand_ds()
+    ds["fault_encoder"].values[0, 1000:, 0] = 5 * DEG  # joint2 faulty from 1 s
+    ds["fault_detected"].values[0, 1500:1600, 1] = 1.0  # joint3 (healthy) flags at 1.5 s
+    ds["fault_detected"].values[0, 300:400, 1] = 1.0  # ... and at 0.3 s, nothing faulty
+    m, s = _score(ds)
+    assert m["false_alarms"] == [0, 2]  # both are false alarms
+    assert m["isolation_errors"] == 1  # only the one while joint2 is faulty
+    assert m["isolated"] is False  # the first flag after the onset is on the wrong channel
+    assert s["missed"] == 1.0 and math.isnan(s["detection_delay_s"])
+    assert s["false_alarms_per_h"] == pytest.approx(2 / 4.0 * 3600)
+
+
+def test_fault_free_run_scores_false_alarms_only():
+    ds = hand_ds()
+    ds["force_fault_detected"].values[0, 2000:2100] = 1.0
+    m, s = _score(ds, cls="fault_free", sensor="none", channels=())
+    assert m["force_false_alarms"] == 1 and m["isolation_errors"] == 0
+    assert m["isolated"] is None
+    assert math.isnan(s["missed"]) and s["false_alarms"] == 1
+
+
+def test_two_faulty_joints_delay_is_the_later_detection():
+    ds = hand_ds()
+    ds["fault_encoder"].values[0, 1000:, :] = 3 * DEG
+    ds["fault_detected"].values[0, 1010:, 0] = 1.0
+    ds["fault_detected"].values[0, 1050:, 1] = 1.0
+    _, s = _score(ds, cls="enc_two_joints", channels=(0, 1))
+    assert s["detection_delay_s"] == pytest.approx(0.05, abs=1e-12) and s["missed"] == 0.0
+
+
+def test_force_sensor_scores():
+    ds = hand_ds()
+    ds["fault_force"].values[0, 2000:, 2] = -4.0
+    ds["fault_force_est"].values[0, 2000:, 2] = -3.0
+    ds["force_fault_detected"].values[0, 2030:] = 1.0
+    m, s = _score(ds, cls="force_step", sensor="force", channels=(2,))
+    assert s["detection_delay_s"] == pytest.approx(0.03, abs=1e-12)
+    assert s["fault_rmse"] == pytest.approx(1.0)  # from onset + 1 s: error 1 N throughout
+
+
+def test_scoreboard_rates():
+    scores = pd.DataFrame({"estimator": ["a"] * 4, "class": ["c"] * 4, "run": range(4),
+                           "point": range(4), "diverged": [False, False, False, True],
+                           "detection_delay_s": [0.1, 0.3, np.nan, np.nan],
+                           "missed": [0.0, 0.0, 1.0, np.nan],
+                           "false_alarms": [0, 1, 0, np.nan],
+                           "false_alarms_per_h": [0.0, 3600.0, 0.0, np.nan],
+                           "isolation_errors": [0, 1, 0, np.nan],
+                           "isolated": [1.0, 0.0, np.nan, np.nan],
+                           "fault_rmse": [1.0, 2.0, 3.0, np.nan],
+                           "fault_max_error": [1.0, 2.0, 3.0, np.nan],
+                           "tracking_rmse": [0.5] * 3 + [np.nan],
+                           "force_rmse_N": [np.nan] * 4})
+    b = scoreboard(scores).iloc[0]
+    assert b["runs"] == 4 and b["diverged_rate"] == 0.25
+    assert b["missed_rate"] == pytest.approx(1 / 3) and b["missed_n"] == 3
+    assert b["detection_delay_median_s"] == pytest.approx(0.2)
+    assert b["false_alarms_per_h"] == pytest.approx(1200.0)
+    assert b["isolation_error_rate"] == pytest.approx(1 / 3)
+    assert b["fault_rmse"] == pytest.approx(2.0)
+
+
+# ---- the catalogue ---------------------------------------------------------------------
+
+ISSUE_CLASSES = {
+    "case1": {"fault_free", "enc_step", "enc_ramp", "enc_drift", "enc_sinusoid",
+              "enc_intermittent", "enc_stuck", "enc_gain", "enc_noise", "enc_at_t0",
+              "enc_two_joints", "pressure_offset", "pressure_drift"},
+    "case2": {"fault_free", "force_step", "force_drift", "force_gain", "force_stuck",
+              "pressure_offset", "pressure_drift", "enc_step"},
+}
+
+
+@pytest.mark.parametrize("machine", ["case1", "case2"])
+def test_catalogue_is_deterministic_and_covers_every_class(machine):
+    a = catalogue(machine, runs=2, seed=5, t_end=4.0)
+    assert catalogue(machine, runs=2, seed=5, t_end=4.0) == a
+    assert catalogue(machine, runs=2, seed=6, t_end=4.0) != a
+    # more runs keep the first ones (one stream per class)
+    b = catalogue(machine, runs=3, seed=5, t_end=4.0)
+    assert [p for p in b if p["meta.run"] < 2] == a
+    classes = [p["meta.class"] for p in a]
+    assert set(classes) == ISSUE_CLASSES[machine] == set(CLASSES[machine])
+    assert all(classes.count(c) == 2 for c in set(classes))
+    for p in a:
+        cls, faults = p["meta.class"], p["faults"]
+        if cls == "fault_free":
+            assert faults == []
+            continue
+        kind = {"offset": "step", "at_t0": "step", "two_joints": "step"}.get(
+            cls.split("_", 1)[1], cls.split("_", 1)[1])
+        assert faults[0]["kind"] == kind
+        assert faults[0]["sensor"] == {"enc": "encoder", "force": "force",
+                                       "pressure": "pressure"}[cls.split("_")[0]]
+        if cls == "enc_at_t0":
+            assert faults[0]["onset_s"] == 0.0
+        else:
+            assert all(1.2 <= f["onset_s"] <= 2.0 for f in faults)
+        if cls == "enc_two_joints":
+            assert len(faults) == 2 and {f["channel"] for f in faults} == {0, 1}
+        assert 0.9 <= p["model_mismatch.mass_scale"] <= 1.1
+    pts = expand(bench_spec(machine, runs=2, seed=5, t_end=4.0))  # every point validates
+    assert len(pts) == len(a)
+    assert all(set(pt.scenario.variants) == {"paper_eso", "jump_hold", "gravity_ekf"}
+               for pt in pts)
+
+
+def test_bench_cli_writes_scoreboard_and_heatmap(tmp_path):
+    out = tmp_path / "b"
+    r = CliRunner().invoke(app, ["bench", "faults", "--machine", "case1", "--runs", "1",
+                                 "--t-end", "0.2", "--seed", "1", "--workers", "1",
+                                 "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    board = pd.read_csv(out / "scoreboard.csv")
+    assert len(board) == 3 * len(CLASSES["case1"])
+    assert set(board["estimator"]) == {"paper_eso", "jump_hold", "gravity_ekf"}
+    ff = board[board["class"] == "fault_free"]
+    assert ff["missed_rate"].isna().all()
+    assert (out / "heatmap.png").stat().st_size > 1000
+    assert "| enc_stuck |" in r.output
+    r2 = CliRunner().invoke(app, ["bench", "faults", "--machine", "nope", "--out",
+                                  str(tmp_path / "c")])
+    assert r2.exit_code == 2 and "--machine" in r2.output
