@@ -16,6 +16,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from hydroftc.bench import catalogue
 from hydroftc.sweep import SweepSpec, sweep
 
@@ -40,6 +42,8 @@ def main() -> None:
             sim = tab["wall_time_s"].to_numpy(float)
             point = tab["point_wall_time_s"].to_numpy(float)
             over = point - sim
+            print(f"  overhead per point: median {np.median(over):.3f} s, first point "
+                  f"{over[0]:.3f} s (includes loading the kernel in a fresh worker)")
             print(f"workers={w}: {res.ran} points of {args.t_end:g} s in {el:.1f} s = "
                   f"{ppm[w]:.1f} points/min; kernel {sim.mean():.2f} s/point, "
                   f"overhead beyond it {over.mean():.3f} s/point "

@@ -244,3 +244,19 @@ def test_save_traces_writes_one_dataset_per_point(tmp_path):
     assert len(files) == 1 and files[0].stem == res.points[0].hash
     ds = xr.open_dataset(files[0], engine="h5netcdf")
     assert list(ds.variant.values) == ["ftc_best"] and ds.time.size > 10
+
+
+def test_cli_sweep_runs_then_skips_finished_points(tmp_path):
+    spec = _write(tmp_path, TINY.format(t_end=0.05, stop=2))
+    out = tmp_path / "o"
+    args = ["sweep", str(spec), "--out", str(out), "--workers", "1"]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.output
+    assert "1 points: 0 skipped (already finished), 1 run" in r.output
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.output
+    assert "1 already finished (skipped)" in r.output
+    assert "1 points: 1 skipped (already finished), 0 run" in r.output
+    t = pd.read_parquet(out / "runs.parquet")
+    assert list(t.columns[:3]) == ["point", "hash", "noise.seed"] and len(t) == 1
+    assert (out / "stats.csv").read_text().startswith("variant,metric,n,mean")
