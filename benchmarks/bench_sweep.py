@@ -12,6 +12,7 @@ Output folders go to a temporary directory.
 """
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -42,6 +43,10 @@ def main() -> None:
             sim = tab["wall_time_s"].to_numpy(float)
             point = tab["point_wall_time_s"].to_numpy(float)
             over = point - sim
+            busy = point.sum() / (w * el)
+            print(f"  workers busy {100 * busy:.0f} % of the elapsed time (pool start-up and "
+                  f"dispatch are the rest); load average {os.getloadavg()[0]:.1f} on "
+                  f"{os.cpu_count()} cores")
             print(f"  overhead per point: median {np.median(over):.3f} s, first point "
                   f"{over[0]:.3f} s (includes loading the kernel in a fresh worker)")
             print(f"workers={w}: {res.ran} points of {args.t_end:g} s in {el:.1f} s = "

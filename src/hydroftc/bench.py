@@ -316,11 +316,13 @@ def markdown_table(board) -> str:
 
 
 def heatmap(board, path: str | Path | None = None):
-    """Estimator x class heatmaps (missed rate, median detection delay, fault-estimate
-    RMSE); returns the figure and saves it to `path` when given."""
+    """Estimator x class heatmaps (diverged rate, missed rate, median detection delay,
+    fault-estimate RMSE; a blank cell: not defined, e.g. every run diverged or no fault);
+    returns the figure and saves it to `path` when given."""
     from matplotlib.figure import Figure
 
-    panels = [("missed_rate", "missed-detection rate", "viridis_r"),
+    panels = [("diverged_rate", "diverged-run rate", "Reds"),
+              ("missed_rate", "missed-detection rate", "viridis_r"),
               ("detection_delay_median_s", "median detection delay [s]", "magma_r"),
               ("fault_rmse", "fault-estimate RMSE (deg | N)", "cividis_r")]
     ests = list(dict.fromkeys(board["estimator"]))
@@ -340,7 +342,8 @@ def heatmap(board, path: str | Path | None = None):
             for j in range(len(classes)):
                 if np.isfinite(grid[i, j]):
                     ax.text(j, i, f"{grid[i, j]:.2g}", ha="center", va="center", fontsize=7,
-                            color="w")
+                            color="k", bbox={"boxstyle": "round,pad=0.15", "fc": "w",
+                                             "ec": "none", "alpha": 0.7})
         fig.colorbar(im, ax=ax, shrink=0.8)
     if path is not None:
         fig.savefig(path, dpi=120)
