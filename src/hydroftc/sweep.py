@@ -425,17 +425,18 @@ def _iter_local(todo: Sequence[Point], workers: int, save_traces: bool):
             yield p, run_point(_scenario_json(p.scenario), save_traces)
         return
     _worker_env()
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+    finished = False
+    try:
         pending = {ex.submit(run_point, _scenario_json(p.scenario),
                              save_traces): p for p in todo}
-        try:
-            while pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for f in done:
-                    yield pending.pop(f), f.result()
-        finally:
-            for f in pending:
-                f.cancel()
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for f in done:
+                yield pending.pop(f), f.result()
+        finished = True
+    finally:  # interrupted: drop the queued points, do not wait for those in flight
+        ex.shutdown(wait=finished, cancel_futures=True)
 
 
 def _iter_dask(todo: Sequence[Point], address: str, save_traces: bool, workers: int | None):
@@ -527,6 +528,8 @@ def sweep(spec: str | Path | SweepSpec | Mapping[str, Any], out: str | Path, *,
     t0 = time.perf_counter()
     done = 0
     failed = 0
+    if progress is not None:
+        progress(0, len(unique_todo), None)
     for p, res in it:
         _write_result(out, p, res)
         records[p.hash] = _read_result(out, p)
