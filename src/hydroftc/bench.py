@@ -302,8 +302,8 @@ def markdown_table(board) -> str:
         return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
 
     head = ("| class | estimator | runs | diverged | missed (95 % CI) | delay median s | "
-            "FA/h | isol. err | fault RMSE | fault max | tracking RMSE deg |")
-    lines = [head, "|" + "---|" * 11]
+            "FA/h | isol. err | fault RMSE | fault max | tracking RMSE deg | force RMSE N |")
+    lines = [head, "|" + "---|" * 12]
     for _, r in board.sort_values(["class", "estimator"]).iterrows():
         miss = "-" if math.isnan(r["missed_rate"]) else (
             f"{r['missed_rate']:.2f} ({r['missed_ci_low']:.2f}-{r['missed_ci_high']:.2f})")
@@ -311,7 +311,8 @@ def markdown_table(board) -> str:
                      f"{f(r['diverged_rate'], '.2f')} | {miss} | "
                      f"{f(r['detection_delay_median_s'])} | {f(r['false_alarms_per_h'])} | "
                      f"{f(r['isolation_error_rate'], '.2f')} | {f(r['fault_rmse'])} | "
-                     f"{f(r['fault_max_error'])} | {f(r['tracking_rmse'])} |")
+                     f"{f(r['fault_max_error'])} | {f(r['tracking_rmse'])} | "
+                     f"{f(r['force_rmse_N'])} |")
     return "\n".join(lines)
 
 
