@@ -52,8 +52,9 @@ def main() -> None:
             print(f"workers={w}: {res.ran} points of {args.t_end:g} s in {el:.1f} s = "
                   f"{ppm[w]:.1f} points/min; kernel {sim.mean():.2f} s/point, "
                   f"overhead beyond it {over.mean():.3f} s/point "
-                  f"({100 * over.mean() / sim.mean():.1f} % of this run; "
-                  f"end to end {el / res.ran - sim.mean():.3f} s/point)")
+                  f"({100 * over.mean() / sim.mean():.1f} % of this run"
+                  + (f"; end to end {el / res.ran - sim.mean():.3f} s/point)" if w == 1
+                     else ")"))
     print(f"parallel efficiency with 2 workers: {100 * ppm[2] / (2 * ppm[1]):.0f} %")
 
 
