@@ -8,5 +8,6 @@ from ._version import __version__ as __version__
 from .scenario import Scenario as Scenario
 from .scenario import load_scenario as load_scenario
 from .simulate.runner import simulate as simulate
+from .sweeps import sweep as sweep
 
-__all__ = ["Scenario", "__version__", "load_scenario", "simulate"]
+__all__ = ["Scenario", "__version__", "load_scenario", "simulate", "sweep"]

@@ -190,7 +190,10 @@ class Fault(_Model):
     arm's ``joint_names``: the paper arm's first active joint is ``"joint2"``); force faults
     give ``channel`` = the axis 0..2. Pressure faults also name the ``chamber`` (1: head side
     A1, 2: rod side A2). Magnitudes: deg (encoder), N (force), Pa (pressure); drift rates
-    per second."""
+    per second. ``stuck``: the reading freezes at its value at the onset (no magnitude);
+    ``gain``: reading = true * (1 + magnitude), magnitude dimensionless; ``noise``: extra
+    white noise of standard deviation ``magnitude`` from the onset. These three take gate
+    ``always`` and no ``ramp_time_s``."""
 
     sensor: Literal["encoder", "force", "pressure"] = Field(
         description=("encoder (y = x1 + f_ss1, (10)), force (F_m = F_ext + f_ss2) or pressure "
@@ -203,8 +206,10 @@ class Fault(_Model):
         "first active joint) instead of channel"))
     chamber: Literal[1, 2] | None = Field(None,
         description="pressure faults: 1 head side (A1), 2 rod side (A2)")
-    kind: Literal["step", "ramp", "sinusoid", "drift", "intermittent"] = Field("step",
-        description="fault profile, (40) and (44)")
+    kind: Literal["step", "ramp", "sinusoid", "drift", "intermittent", "stuck", "gain",
+                  "noise"] = Field("step",
+        description=("fault profile, (40) and (44); stuck (reading frozen), gain (reading "
+                     "scaled by 1 + magnitude), noise (extra noise of sd magnitude)"))
     onset_s: NonNeg = Field(0.0, description="fault onset, s")
     magnitude: Finite = Field(0.0,
         description="deg (encoder), N (force) or Pa (pressure); drift: per s")
@@ -236,6 +241,11 @@ class Fault(_Model):
             raise ValueError("frequency_hz must be > 0 for a sinusoid fault")
         if self.kind == "intermittent" and self.period_s <= 0:
             raise ValueError("period_s must be > 0 for an intermittent fault")
+        if self.kind in ("stuck", "gain", "noise"):
+            if self.gate != "always" or self.ramp_time_s != 0.0:
+                raise ValueError(f"a {self.kind} fault takes gate 'always' and no ramp_time_s")
+            if self.kind == "noise" and self.magnitude < 0:
+                raise ValueError("magnitude (standard deviation) of a noise fault must be >= 0")
         if self.end_s <= self.onset_s:
             raise ValueError("end_s must be after onset_s")
         return self
