@@ -351,3 +351,190 @@ def test_resolved_scenario_of_a_machine_file_reruns(tmp_path):
     again = load_scenario(elsewhere / "s.toml")
     first = load_scenario(src / "s.toml")
     assert again.arm == first.arm and again.faults == first.faults
+
+
+# ---- bad arms through the CLI: exit 2, one line naming the field ------------------------
+def _excavator_spec():
+    from hydroftc.model.machines import bundled_spec
+
+    return copy.deepcopy(bundled_spec("excavator-3dof"))
+
+
+def _cli_refuses(tmp_path, arm, *commands):
+    """Write a scenario with ``arm`` (an inline table) and run each CLI command on it;
+    return the one-line error of the first (every command must refuse it the same way)."""
+    import tomli_w
+    from typer.testing import CliRunner
+
+    from hydroftc.cli import app
+
+    data = _scenario_dict(arm)
+    data["trajectory"]["joint"] = [{"kind": "constant", "offset_deg": v}
+                                   for v in (15.0, -95.0, -60.0)]
+    path = tmp_path / "s.toml"
+    path.write_text(tomli_w.dumps(data))
+    errs = []
+    for cmd in commands or (["run", str(path), "--no-plots", "--out", str(tmp_path / "o")],
+                            ["analyze", str(path)]):
+        res = CliRunner().invoke(app, cmd)
+        assert res.exit_code == 2, (res.exit_code, res.output)
+        assert "Traceback" not in res.output
+        err = res.stderr.strip()
+        assert err.startswith("error: ") and "\n" not in err, err
+        errs.append(err.removeprefix("error: "))
+    assert len(set(errs)) == 1, errs
+    assert not (tmp_path / "o").exists()
+    return errs[0]
+
+
+def test_the_excavator_as_an_inline_table_is_accepted(tmp_path):
+    """The control for the bad arms below: the unmodified table passes `check` (so each
+    refusal below comes from the one field changed)."""
+    import tomli_w
+
+    data = _scenario_dict(_excavator_spec())
+    data["trajectory"]["joint"] = [{"kind": "constant", "offset_deg": v}
+                                   for v in (15.0, -95.0, -60.0)]
+    (tmp_path / "s.toml").write_text(tomli_w.dumps(data))
+    sc = load_scenario(tmp_path / "s.toml")
+    ref = get_model("excavator-3dof")
+    got = get_model(sc.arm)
+    np.testing.assert_array_equal(actuator_table(list(got.actuators)),
+                                  actuator_table(list(ref.actuators)))
+
+
+# field to change (on the excavator's table), its new value, the field the error must name
+# and a word of the message
+BAD_ARMS = {
+    # diagonal positive, principal moments -0.5, 1, 2.5: not positive (semi)definite
+    "non_pd_inertia": (("links", 2, "inertia_kg_m2"), [1.0, 1.0, 1.0, 1.5, 0.0, 0.0],
+                       "arm.links.2.inertia_kg_m2", "positive semidefinite"),
+    "triangle": (("links", 3, "inertia_kg_m2"), [1.0, 0.1, 0.1, 0.0, 0.0, 0.0],
+                 "arm.links.3.inertia_kg_m2", "triangle inequality"),
+    # the boom needs 0.452 m of stroke from q_min to q_max
+    "stroke_too_short": (("actuators", 0, "stroke_m"), 0.40, "arm.actuators.0.q_max_deg",
+                         "outside the cylinder's stroke"),
+    # fully retracted longer than the pivot distance at q_min (0.431 m)
+    "retracted_too_long": (("actuators", 0, "retracted_length_m"), 0.45,
+                           "arm.actuators.0.q_min_deg", "shorter than fully retracted"),
+    # the bucket cylinder's rod side sweeps A2 * 0.246 m = 3.1e-4 m^3 over the range (the
+    # head side cannot empty: x_a >= 0 inside the stroke)
+    "chamber_2_empties": (("actuators", 2, "dead_volume_2_m3"), 2e-4,
+                          "arm.actuators.2.dead_volume_2_m3", "volume reaches zero"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_ARMS))
+def test_bad_arm_exits_2_naming_the_field(tmp_path, case):
+    """Each physically wrong arm is refused by `hydroftc run` and `hydroftc analyze`:
+    exit 2, one line starting with the field path, before any simulation."""
+    path, value, field, words = BAD_ARMS[case]
+    spec = _excavator_spec()
+    node = spec
+    for p in path[:-1]:
+        node = node[p]
+    node[path[-1]] = value
+    err = _cli_refuses(tmp_path, spec)
+    assert err.startswith(field + ":"), err
+    assert words in err, err
+
+
+def test_joint_range_inside_the_stroke_is_accepted():
+    """The stroke check is not an artefact of rounding: the boom's range needs 0.4522 m;
+    a 0.4523 m stroke passes, 0.4521 m is refused, and a retracted length just below the
+    length at q_min passes while the range then needs the stroke from there."""
+    spec = _excavator_spec()
+    spec["actuators"][0]["stroke_m"] = 0.4523
+    build_model(ArmSpec.model_validate(spec))
+    spec["actuators"][0]["stroke_m"] = 0.4521
+    with pytest.raises(ValueError, match=r"^actuators\.0\.q_max_deg: 60\.00 deg"):
+        build_model(ArmSpec.model_validate(spec))
+    spec["actuators"][0]["stroke_m"] = 0.47
+    spec["actuators"][0]["retracted_length_m"] = 0.42
+    m = build_model(ArmSpec.model_validate(spec))
+    assert m.actuators[0].retracted_length == 0.42
+    spec["actuators"][0]["stroke_m"] = 0.46  # 0.42 + 0.46 < 0.8829 m at q_max
+    with pytest.raises(ValueError, match=r"^actuators\.0\.q_max_deg"):
+        build_model(ArmSpec.model_validate(spec))
+
+
+def test_cylinder_with_a_negative_moment_arm_retracts_at_q_max():
+    """A cylinder that shortens as q grows (q + phi in (180, 360) deg) is fully retracted
+    at q_max: the default retracted length is the shortest over the range, x_a >= 0."""
+    spec = _excavator_spec()
+    spec["actuators"][0].update(phi_deg=-75.0, q_min_deg=-60.0, q_max_deg=30.0)
+    del spec["actuators"][0]["stroke_m"]
+    m = build_model(ArmSpec.model_validate(spec))
+    r = actuator_table(list(m.actuators))[0]
+    xa = np.array([_geometry_py(r, q)[0] for q in np.linspace(r[H_QMIN], r[H_QMAX], 101)])
+    assert xa[-1] == pytest.approx(0.0, abs=1e-12) and np.all(xa >= -1e-12)
+    assert np.all(np.diff(xa) < 0)
+
+
+def _strip_inertia(text, link):
+    head, _, rest = text.partition(f'<link name="{link}">')
+    body, _, tail = rest.partition("</link>")
+    import re
+
+    return head + f'<link name="{link}">' + re.sub(r"<inertia [^>]*/>", "", body) + \
+        "</link>" + tail
+
+
+def _zero_inertia(text, link):
+    head, _, rest = text.partition(f'<link name="{link}">')
+    body, _, tail = rest.partition("</link>")
+    import re
+
+    body = re.sub(r"<inertia [^>]*/>", '<inertia ixx="0" iyy="0" izz="0" ixy="0" ixz="0" '
+                  'iyz="0"/>', body)
+    return head + f'<link name="{link}">' + body + "</link>" + tail
+
+
+def _no_inertial(text, link):
+    head, _, rest = text.partition(f'<link name="{link}">')
+    _, _, tail = rest.partition("</link>")
+    return head + f'<link name="{link}"/>' + tail
+
+
+def _bad_tensor(text, link):
+    head, _, rest = text.partition(f'<link name="{link}">')
+    body, _, tail = rest.partition("</link>")
+    import re
+
+    body = re.sub(r"<inertia [^>]*/>", '<inertia ixx="1" iyy="0.1" izz="0.1" ixy="0" ixz="0" '
+                  'iyz="0"/>', body)
+    return head + f'<link name="{link}">' + body + "</link>" + tail
+
+
+URDF_BAD = {
+    "no_inertia_element": (_strip_inertia, "has a mass but no <inertia>"),
+    "zero_inertia": (_zero_inertia, "has a zero inertia tensor"),
+    "no_inertial": (_no_inertial, "has no <inertial> mass and inertia"),
+    "not_a_rigid_body": (_bad_tensor, "triangle inequality"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(URDF_BAD))
+def test_urdf_without_inertia_exits_2_naming_the_link(tmp_path, case):
+    """A URDF whose moving link has no inertia, a zero inertia tensor, no <inertial> at all
+    or a tensor that is no rigid body's is refused through the CLI (exit 2, ``arm.urdf``,
+    the link named) instead of giving zero (or wrong) inertial torques. The unmodified
+    URDF is accepted (the control)."""
+    mutate, words = URDF_BAD[case]
+    text = random_urdf(np.random.default_rng(7), 3)
+    (tmp_path / "r.urdf").write_text(text)
+    acts = [{"kind": "rotary", "area_1": 1e-4, "area_2": 1e-4, "q_min_deg": -100.0,
+             "q_max_deg": 100.0} for _ in range(3)]
+    arm = {"urdf": str(tmp_path / "r.urdf"), "actuators": acts}
+    data = _scenario_dict(arm)
+    assert parse_scenario(data) is not None
+    check(parse_scenario(data))  # the control
+    (tmp_path / "r.urdf").write_text(mutate(text, "l1"))
+    err = _cli_refuses(tmp_path, arm)
+    assert err.startswith("arm.urdf: link 'l1'"), err
+    assert words in err, err
+    # the tool link (fixed below l2) is checked too, and a massless frame is not refused
+    (tmp_path / "r.urdf").write_text(_zero_inertia(text, "tool"))
+    with pytest.raises(ValueError, match="link 'tool' has a zero inertia tensor"):
+        load_urdf_chain(tmp_path / "r.urdf")
+    load_urdf_chain(text=_no_inertial(text, "tool"))

@@ -13,8 +13,11 @@ its arm's first active joint is ``"joint2"``), URDF joint names for URDF machine
 is always the first ACTIVE joint.
 
 Defaults an actuator may leave out: ``q_center_deg`` (rotary) the middle of the joint
-range; ``retracted_length_m`` (cylinder) the pivot distance at ``q_min``, so ``x_a >= 0``
-over the range; dead volumes the swept volume to the end of the range plus
+range; ``retracted_length_m`` (cylinder) the shortest pivot distance over the range (at
+``q_min`` when the moment arm is positive), so ``x_a >= 0`` over the range; ``stroke_m``
+(cylinder) the length change over the range. A cylinder whose length over the joint range
+leaves ``[retracted_length_m, retracted_length_m + stroke_m]`` is refused, naming the joint
+limit (``actuators.<k>.q_min_deg`` or ``q_max_deg``) that lies outside the stroke; dead volumes the swept volume to the end of the range plus
 ``hydraulics.line_volume_m3`` (the paper arm's rule: ``A_r * 1.745 rad + 20 cm^3``).
 
 Bundled machines
@@ -44,6 +47,8 @@ joint ranges               boom -30..60 deg,        typical reach/dig-depth enve
 cylinders (bore/rod)       70/40, 60/35, 55/30 mm   boom/arm/bucket cylinders of the class
 pivots r1, r2              0.35/0.60, 0.30/0.35,    strokes 0.45, 0.40, 0.25 m over the ranges
                            0.25/0.15 m              (bucket linkage replaced by a direct lever)
+strokes (stroke_m)         0.46, 0.41, 0.25 m       the ranges use 0.452, 0.401, 0.246 m from
+                                                    full retraction at q_min (checked)
 phi                        75, 190, 150 deg         q + phi in [45, 135], [40, 150], [30, 150]
 supply pressure P_s        210 bar                  main relief of the class: 200-240 bar
 tank pressure P_t          2 bar                    return line back-pressure
@@ -148,7 +153,8 @@ class LinkSpec(_Model):
         ev = np.linalg.eigvalsh(_inertia(v))
         tol = 1e-12 * max(1.0, float(np.max(np.abs(ev))))
         if ev[0] < -tol:
-            raise ValueError("must be positive semidefinite")
+            raise ValueError(f"principal moments {np.round(ev, 6).tolist()}: a negative one, "
+                             "the tensor must be positive semidefinite")
         if ev[0] + ev[1] < ev[2] - tol:
             raise ValueError(f"principal moments {np.round(ev, 6).tolist()} violate the "
                              "triangle inequality (not a rigid body)")
@@ -196,8 +202,13 @@ class ActuatorModel(_Model):
     r1_m: Pos | None = Field(None, description="cylinder: pivot distance on the previous link, m")
     r2_m: Pos | None = Field(None, description="cylinder: pivot distance on the driven link, m")
     phi_deg: Finite = Field(0.0, description="cylinder: angle between the pivot rays at q = 0, deg")
-    retracted_length_m: Pos | None = Field(None, description="cylinder: length at x_a = 0, m "
-                                           "(default: the length at q_min)")
+    retracted_length_m: Pos | None = Field(None, description="cylinder: pivot-to-pivot "
+                                           "length fully retracted (x_a = 0), m (default: the "
+                                           "shortest length over the joint range)")
+    stroke_m: Pos | None = Field(None, description="cylinder: piston stroke, m; the joint "
+                                 "range must keep the length inside [retracted_length_m, "
+                                 "retracted_length_m + stroke_m] (default: the length change "
+                                 "over the range)")
     dead_volume_1_m3: Pos | None = Field(None, description="V10, m^3 (default: swept volume "
                                          "to the range end + line_volume_m3)")
     dead_volume_2_m3: Pos | None = Field(None, description="V20, m^3 (default as V10)")
@@ -219,8 +230,9 @@ class ActuatorModel(_Model):
     def _kind(self):
         if self.kind == "cylinder" and (self.r1_m is None or self.r2_m is None):
             raise ValueError("r1_m and r2_m are needed for a cylinder")
-        if self.kind == "rotary" and (self.r1_m is not None or self.r2_m is not None):
-            raise ValueError("r1_m, r2_m are for cylinders only")
+        if self.kind == "rotary" and any(v is not None for v in (
+                self.r1_m, self.r2_m, self.retracted_length_m, self.stroke_m)):
+            raise ValueError("r1_m, r2_m, retracted_length_m, stroke_m are for cylinders only")
         if (self.q_min_deg is not None and self.q_max_deg is not None
                 and not self.q_min_deg < self.q_max_deg):
             raise ValueError("q_min_deg must be below q_max_deg")
@@ -300,7 +312,10 @@ def _actuator(act: ActuatorModel, hyd: HydraulicsSpec, q_min: float, q_max: floa
             raise ValueError(f"{where}: the cylinder's moment arm dx_a/dq passes through (or "
                              "near) zero inside the joint range (a toggle point: q + phi "
                              "must stay inside (0, 180) deg or (180, 360) deg)")
-        lret = lengths[0] if act.retracted_length_m is None else act.retracted_length_m
+        lret = float(np.min(lengths)) if act.retracted_length_m is None \
+            else act.retracted_length_m
+        stroke = float(np.max(lengths)) - lret if act.stroke_m is None else act.stroke_m
+        _check_stroke(lengths, lret, stroke, q_min, q_max, where)
         kw.update(r1=r1, r2=r2, phi=phi, retracted_length=float(lret))
         xa = lengths - lret
     line = g["line_volume_m3"]
@@ -312,8 +327,35 @@ def _actuator(act: ActuatorModel, hyd: HydraulicsSpec, q_min: float, q_max: floa
     try:
         spec.row()
     except ValueError as err:
-        raise ValueError(f"{where}.{err}") from None
+        field, _, msg = str(err).partition(":")
+        raise ValueError(f"{where}.{_SPEC_FIELD.get(field, field)}:{msg}") from None
     return spec
+
+
+# `ActuatorSpec` field -> the field of the machine description it comes from
+_SPEC_FIELD = {"dead_volume_1": "dead_volume_1_m3", "dead_volume_2": "dead_volume_2_m3",
+               "p_max": "p_max_Pa", "tank_pressure": "tank_pressure_Pa"}
+
+
+def _check_stroke(lengths: np.ndarray, lret: float, stroke: float, q_min: float,
+                  q_max: float, where: str) -> None:
+    """The cylinder's length over the joint range (``lengths`` from q_min to q_max,
+    monotonic) stays inside its stroke ``[lret, lret + stroke]``; else the joint limit that
+    leaves it is named."""
+    tol = 1e-9 * max(1.0, lret + stroke)
+    ends = {"q_min_deg": (q_min, lengths[0]), "q_max_deg": (q_max, lengths[-1])}
+    for field, (q, length) in ends.items():
+        if length < lret - tol:
+            raise ValueError(
+                f"{where}.{field}: {np.rad2deg(q):.2f} deg needs the cylinder at "
+                f"{length:.4f} m, shorter than fully retracted ({lret:.4f} m, "
+                "retracted_length_m): the joint limit is outside the cylinder's stroke")
+        if length > lret + stroke + tol:
+            raise ValueError(
+                f"{where}.{field}: {np.rad2deg(q):.2f} deg needs the cylinder at "
+                f"{length:.4f} m, longer than fully extended ({lret + stroke:.4f} m = "
+                f"retracted_length_m {lret:.4f} + stroke_m {stroke:.4f}): the joint limit is "
+                "outside the cylinder's stroke")
 
 
 def _inertia(t) -> np.ndarray:
@@ -419,12 +461,14 @@ EXCAVATOR_3DOF = {
                    "dp_laminar_Pa": 1e4, "line_volume_m3": 2e-4},
     "actuators": [
         {"kind": "cylinder", "area_1": _bore(0.070), "area_2": _bore(0.070) - _bore(0.040),
-         "r1_m": 0.35, "r2_m": 0.60, "phi_deg": 75.0, "q_min_deg": -30.0, "q_max_deg": 60.0},
+         "r1_m": 0.35, "r2_m": 0.60, "phi_deg": 75.0, "q_min_deg": -30.0, "q_max_deg": 60.0,
+         "stroke_m": 0.46},
         {"kind": "cylinder", "area_1": _bore(0.060), "area_2": _bore(0.060) - _bore(0.035),
          "r1_m": 0.30, "r2_m": 0.35, "phi_deg": 190.0, "q_min_deg": -150.0,
-         "q_max_deg": -40.0},
+         "q_max_deg": -40.0, "stroke_m": 0.41},
         {"kind": "cylinder", "area_1": _bore(0.055), "area_2": _bore(0.055) - _bore(0.030),
-         "r1_m": 0.25, "r2_m": 0.15, "phi_deg": 150.0, "q_min_deg": -120.0, "q_max_deg": 0.0},
+         "r1_m": 0.25, "r2_m": 0.15, "phi_deg": 150.0, "q_min_deg": -120.0, "q_max_deg": 0.0,
+         "stroke_m": 0.25},
     ],
 }
 

@@ -17,6 +17,15 @@ moving joint off it, is refused. The conversion is exact, not an approximation:
    zero configuration, and each body's mass, centre of mass and inertia moved into its DH
    frame.
 
+Refused, with a message naming the joint or link: a joint type other than ``revolute``,
+``continuous`` or ``fixed`` on the chain (prismatic, floating, planar); a link with mass
+below a moving joint off the chain (a moving branch); a body moved by a chain joint without
+mass (no ``<inertial>`` on it or on the links fixed to it); and on such a body a link with
+``<inertial>`` but no ``<mass>``, a mass without ``<inertia>``, a zero inertia tensor with
+a mass, a negative mass, or an inertia tensor that is no rigid body's (a negative principal
+moment, the triangle inequality violated). A link without ``<inertial>`` is a massless
+frame (e.g. a tool point), allowed where its body has mass from other links.
+
 The result is checked: the DH chain's frame origins at ``q = 0`` must reproduce the axis
 lines. ``tests/test_machines.py`` compares M, G and the tip position with pinocchio's own
 URDF parser.
@@ -79,6 +88,51 @@ def _perp(v: np.ndarray) -> np.ndarray:
     """A unit vector perpendicular to v."""
     e = np.eye(3)[int(np.argmin(np.abs(v)))]
     return _unit(np.cross(v, e))
+
+
+def _link_inertial(name: str, inertial, check: bool) -> tuple[float, np.ndarray]:
+    """Mass and inertia tensor (about the COM, in the inertial frame) of a link's
+    ``<inertial>``; with ``check`` (a link that moves with the chain) a missing ``<mass>``
+    or ``<inertia>``, a zero inertia tensor with mass, and a tensor that is no rigid body's
+    (negative principal moment, triangle inequality) are refused, naming the link."""
+    el_m = inertial.find("mass")
+    Ri = inertial.find("inertia")
+    if el_m is None or el_m.get("value") is None:
+        raise ValueError(f"urdf: link {name!r} has <inertial> without <mass value=...>")
+    try:
+        m = float(el_m.get("value"))
+        vals = {k: float(Ri.get(k, 0.0)) if Ri is not None else 0.0
+                for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")}
+    except ValueError:
+        raise ValueError(f"urdf: link {name!r}: <mass> and <inertia> must be numbers") from None
+    Ic = np.array([[vals["ixx"], vals["ixy"], vals["ixz"]],
+                   [vals["ixy"], vals["iyy"], vals["iyz"]],
+                   [vals["ixz"], vals["iyz"], vals["izz"]]])
+    if not (np.isfinite(m) and np.all(np.isfinite(Ic))):
+        raise ValueError(f"urdf: link {name!r}: mass and inertia must be finite")
+    if not check:
+        return m, Ic
+    if m < 0.0:
+        raise ValueError(f"urdf: link {name!r} has a negative mass {m:g}")
+    if m > 0.0 and Ri is None:
+        raise ValueError(f"urdf: link {name!r} has a mass but no <inertia>: give its inertia "
+                         "tensor (a link without one would see zero inertial torques)")
+    if m > 0.0 and not np.any(Ic):
+        raise ValueError(f"urdf: link {name!r} has a zero inertia tensor (mass {m:g} kg): give "
+                         "its inertia (other tools silently take zero rotational inertia)")
+    if m == 0.0 and np.any(Ic):
+        raise ValueError(f"urdf: link {name!r} has an inertia tensor but zero mass")
+    if m > 0.0:
+        ev = np.linalg.eigvalsh(Ic)
+        tol = 1e-12 * max(1.0, float(np.max(np.abs(ev))))
+        if ev[0] < -tol:
+            raise ValueError(f"urdf: link {name!r}: the inertia tensor is not positive "
+                             f"semidefinite (principal moments {np.round(ev, 9).tolist()})")
+        if ev[0] + ev[1] < ev[2] - tol:
+            raise ValueError(f"urdf: link {name!r}: principal moments "
+                             f"{np.round(ev, 9).tolist()} violate the triangle inequality "
+                             "(not a rigid body)")
+    return m, Ic
 
 
 def load_urdf_chain(path: str | Path | None = None, *, text: str | None = None,
@@ -226,21 +280,16 @@ def load_urdf_chain(path: str | Path | None = None, *, text: str | None = None,
             continue
         inertial = el.find("inertial")
         if inertial is None:
-            continue
-        m = float(inertial.find("mass").get("value"))
+            continue  # a massless frame (allowed if its body has mass, checked below)
+        bk = body_of[name]
+        m, Ic = _link_inertial(name, inertial, check=bk is not None and bk >= 0)
         if m == 0.0:
             continue
-        bk = body_of[name]
         if bk is None:
             raise ValueError(f"urdf: link {name!r} hangs below a moving joint that is not "
                              "on the chain base_link -> tip_link")
         if bk < 0:
             continue  # fixed to the base: no dynamics
-        Ri = inertial.find("inertia")
-        vals = {k: float(Ri.get(k, 0.0)) for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")}
-        Ic = np.array([[vals["ixx"], vals["ixy"], vals["ixz"]],
-                       [vals["ixy"], vals["iyy"], vals["iyz"]],
-                       [vals["ixz"], vals["iyz"], vals["izz"]]])
         RL, pL = pose[name]
         Ro, po = _origin(inertial)
         Rc = RL @ Ro
@@ -251,7 +300,13 @@ def load_urdf_chain(path: str | Path | None = None, *, text: str | None = None,
     inertia = np.zeros((N, 3, 3))
     for i in range(N):
         if mass[i] <= 0.0:
-            raise ValueError(f"urdf: the body moved by joint {chain_names[i]!r} has no mass")
+            child = chain[i].find("child").get("link")
+            fixed = [k for k in links if body_of.get(k) == i and k != child]
+            raise ValueError(
+                f"urdf: link {child!r} (moved by joint {chain_names[i]!r}"
+                + (f", with the links fixed to it {fixed}" if fixed else "")
+                + ") has no <inertial> mass and inertia: its joint would see zero torques; "
+                "give it <inertial> with <mass> and <inertia>")
         c = msum[i] / mass[i]
         for m, ci, Ii in parts[i]:
             r = ci - c
