@@ -28,3 +28,40 @@ def random_arm(rng, n):
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+def closed_valve_velocity(arm, tab, q0, qd0, p1, p2, dt, nstep):
+    """Joint velocity ``qd[k]`` at ``t = k dt`` (k = 0..nstep) of a 1-DOF plant started at
+    ``q0, qd0`` with chamber pressures ``p1, p2``, its valve closed (u = 0) and no wall: the
+    plant's own RK4 step (`hydroftc.model.plant`). Asserts that no pressure limit was hit."""
+    from hydroftc.model.environment import Wall
+    from hydroftc.model.plant import make_plant_work, nb_rk4_step, state_slices
+
+    env = Wall(enabled=False).array()
+    pw = make_plant_work(arm.data, 1)
+    sl = state_slices(1)
+    x = np.zeros(4)
+    x[sl["q"]], x[sl["qd"]], x[sl["p1"]], x[sl["p2"]] = q0, qd0, p1, p2
+    u = np.zeros(1)
+    qd = np.empty(nstep + 1)
+    qd[0] = x[sl["qd"]][0]
+    for k in range(nstep):
+        nb_rk4_step(arm.data, tab, env, pw, x, u, dt)
+        qd[k + 1] = x[sl["qd"]][0]
+    assert pw.flag[0] == 0
+    return qd
+
+
+def zero_crossing_omega(x, dt):
+    """(omega, number of zero crossings) of a sampled oscillation ``x[k] = x(k dt)``: the
+    period is twice the mean spacing of the zero crossings, each found by linear
+    interpolation between the samples around it."""
+    x = np.asarray(x, dtype=float)
+    t = np.arange(len(x)) * dt
+    s = np.sign(x)
+    idx = np.nonzero(s[:-1] * s[1:] < 0)[0]
+    tz = t[idx] - x[idx] * dt / (x[idx + 1] - x[idx])
+    if len(tz) < 2:
+        return float("nan"), len(tz)
+    period = 2 * (tz[-1] - tz[0]) / (len(tz) - 1)
+    return 2 * np.pi / period, len(tz)

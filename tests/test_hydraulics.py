@@ -6,8 +6,8 @@ import dataclasses
 import numpy as np
 import pytest
 
+from conftest import closed_valve_velocity, zero_crossing_omega
 from hydroftc.model.arm import SerialArm
-from hydroftc.model.environment import Wall
 from hydroftc.model.hydraulics import (
     H_A1,
     H_A2,
@@ -30,7 +30,6 @@ from hydroftc.model.hydraulics import (
     nb_x3_terms,
 )
 from hydroftc.model.library import paper_rotary
-from hydroftc.model.plant import make_plant_work, nb_rk4_step, state_slices
 
 QC = np.deg2rad(45.0)  # q_center of paper_rotary
 
@@ -228,30 +227,10 @@ def test_hydraulic_natural_frequency(q0):
     J = arm.mass_matrix([q0])[0, 0]
     v1, v2 = _volumes(r, q0)
     omega = np.sqrt(r[H_BETA] * r[H_A1] ** 2 * (1 / v1 + 1 / v2) / J)
-    env = Wall(enabled=False).array()
-    pw = make_plant_work(arm.data, 1)
-    sl = state_slices(1)
-    x = np.zeros(4)
-    x[sl["q"]] = q0
-    x[sl["qd"]] = 0.02
-    x[sl["p1"]] = 50e5
-    x[sl["p2"]] = 50e5
-    u = np.zeros(1)
     dt = 5e-6
-    nstep = 20000  # 0.1 s
-    qd = np.empty(nstep + 1)
-    qd[0] = x[1]
-    for k in range(nstep):
-        nb_rk4_step(arm.data, tab, env, pw, x, u, dt)
-        qd[k + 1] = x[1]
-    assert pw.flag[0] == 0
-    t = np.arange(nstep + 1) * dt
-    s = np.sign(qd)
-    idx = np.nonzero(s[:-1] * s[1:] < 0)[0]
-    tz = t[idx] - qd[idx] * dt / (qd[idx + 1] - qd[idx])  # linear interpolation
-    assert len(tz) >= 20
-    period = 2 * (tz[-1] - tz[0]) / (len(tz) - 1)
-    omega_meas = 2 * np.pi / period
+    qd = closed_valve_velocity(arm, tab, q0, 0.02, 50e5, 50e5, dt, 20000)  # 0.1 s
+    omega_meas, crossings = zero_crossing_omega(qd, dt)
+    assert crossings >= 20
     assert omega_meas == pytest.approx(omega, rel=2e-2)
     assert omega_meas == pytest.approx(omega, rel=2e-3)
     # undamped (no leakage, no friction): the velocity amplitude stays at its start value

@@ -9,9 +9,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from conftest import random_inertia
+from conftest import closed_valve_velocity, random_inertia, zero_crossing_omega
 from hydroftc.model.arm import SerialArm
-from hydroftc.model.environment import Wall
 from hydroftc.model.hydraulics import (
     H_A1,
     H_A2,
@@ -27,7 +26,6 @@ from hydroftc.model.hydraulics import (
 )
 from hydroftc.model.library import paper_3dof
 from hydroftc.model.machines import ArmSpec, build_model, get_model, list_models
-from hydroftc.model.plant import make_plant_work, nb_rk4_step, state_slices
 from hydroftc.model.urdf import load_urdf_chain
 from hydroftc.scenario import ScenarioError, check, load_scenario, parse_scenario
 
@@ -276,50 +274,47 @@ def test_excavator_holds_itself_everywhere_in_its_range():
     assert 0.05 < worst < 0.6
 
 
-def test_excavator_boom_hydraulic_natural_frequency():
-    """The oil spring of the boom cylinder with the valve closed, gravity off and the arm
-    and bucket fixed: K_h = beta (A1^2/V1 + A2^2/V2) J_a^2 (with A1 P1 = A2 P2, so the
-    geometric stiffness term vanishes), omega_h = sqrt(K_h / J), J = M(q0)[0, 0]
-    (full plant RK4, u = 0, leakage off). For the machine: a few Hz, as mini excavators."""
+EXCAVATOR_POSES = {"mid": [15.0, -95.0, -60.0], "stretched": [50.0, -50.0, -15.0],
+                   "tucked": [-20.0, -140.0, -110.0]}
+
+
+@pytest.mark.parametrize("pose", sorted(EXCAVATOR_POSES))
+@pytest.mark.parametrize("joint", [0, 1, 2], ids=["boom", "arm", "bucket"])
+def test_excavator_hydraulic_natural_frequency_per_joint(joint, pose):
+    """The oil spring of each cylinder (boom, arm, bucket) with its valve closed, gravity
+    off and the two other joints fixed: with A1 P1 = A2 P2 the geometric stiffness term
+    vanishes and the joint sees K_h = beta (A1^2/V1 + A2^2/V2) J_a^2, J_a = dx_a/dq the
+    cylinder's lever arm (for A1 = A2 = A: beta A^2 (1/V1 + 1/V2) J_a^2), so
+    omega_h = sqrt(K_h / J), J = M(q0)[j, j] (J / J_a^2 is the mass reflected to the
+    piston). Measured on the full plant RK4 (u = 0, leakage off) by the zero crossings of
+    qd; within 2 % (and in fact 0.5 %). For the machine: a few Hz to a few tens of Hz, as
+    mini excavators."""
     model = get_model("excavator-3dof")
     d = model.arm.data
-    # a 1-DOF arm: the boom carrying the arm and bucket rigidly at q_arm, q_bucket
-    q0 = np.deg2rad([15.0, -90.0, -60.0])
-    arm1 = SerialArm(d._replace(gravity=np.zeros(3))).lock({1: q0[1], 2: q0[2]})
+    q0 = np.deg2rad(EXCAVATOR_POSES[pose])
+    others = [k for k in range(3) if k != joint]
+    arm1 = SerialArm(d._replace(gravity=np.zeros(3))).lock({k: q0[k] for k in others})
     assert arm1.n == 1
-    tab = actuator_table([dataclasses.replace(model.actuators[0], leakage=0.0)])
+    tab = actuator_table([dataclasses.replace(model.actuators[joint], leakage=0.0)])
     r = tab[0]
-    xa, ja = _geometry_py(r, q0[0])
+    xa, ja = _geometry_py(r, q0[joint])
     v1, v2 = r[H_V10] + r[H_A1] * xa, r[H_V20] - r[H_A2] * xa
-    J = arm1.mass_matrix(q0[:1])[0, 0]
+    J = arm1.mass_matrix(q0[joint:joint + 1])[0, 0]
+    assert J == pytest.approx(model.arm.mass_matrix(q0)[joint, joint], rel=1e-12)
     omega = np.sqrt(r[H_BETA] * (r[H_A1] ** 2 / v1 + r[H_A2] ** 2 / v2) * ja**2 / J)
-    assert 2 * np.pi * 2.0 < omega < 2 * np.pi * 20.0
-    env = Wall(enabled=False).array()
-    pw = make_plant_work(arm1.data, 1)
-    sl = state_slices(1)
-    x = np.zeros(4)
-    x[sl["q"]] = q0[0]
-    x[sl["qd"]] = 1e-2
-    x[sl["p1"]] = 50e5
-    x[sl["p2"]] = 50e5 * r[H_A1] / r[H_A2]
-    u = np.zeros(1)
-    dt = 1e-4
-    nstep = 20000  # 2 s
-    qd = np.empty(nstep + 1)
-    qd[0] = x[1]
-    for k in range(nstep):
-        nb_rk4_step(arm1.data, tab, env, pw, x, u, dt)
-        qd[k + 1] = x[1]
-    assert pw.flag[0] == 0
-    t = np.arange(nstep + 1) * dt
-    s = np.sign(qd)
-    idx = np.nonzero(s[:-1] * s[1:] < 0)[0]
-    tz = t[idx] - qd[idx] * dt / (qd[idx + 1] - qd[idx])
-    assert len(tz) >= 10
-    period = 2 * (tz[-1] - tz[0]) / (len(tz) - 1)
-    assert 2 * np.pi / period == pytest.approx(omega, rel=5e-3)
+    assert 2 * np.pi * 2.0 < omega < 2 * np.pi * 100.0
+    if joint == 0 and pose == "mid":
+        assert omega < 2 * np.pi * 20.0  # the boom, mid-range
+    dt = 2e-5 if omega > 2 * np.pi * 40 else 1e-4
+    nstep = int(round(2.0 / dt))  # 2 s
+    qd = closed_valve_velocity(arm1, tab, q0[joint], 1e-2, 50e5, 50e5 * r[H_A1] / r[H_A2],
+                               dt, nstep)
+    omega_meas, crossings = zero_crossing_omega(qd, dt)
+    assert crossings >= 10
+    assert omega_meas == pytest.approx(omega, rel=2e-2)
+    assert omega_meas == pytest.approx(omega, rel=5e-3)
     # undamped (no leakage, no friction): the velocity amplitude stays at its start value
-    assert np.max(np.abs(qd[-5000:])) == pytest.approx(1e-2, rel=1e-2)
+    assert np.max(np.abs(qd[-nstep // 4:])) == pytest.approx(1e-2, rel=1e-2)
 
 
 def test_resolved_scenario_of_a_machine_file_reruns(tmp_path):
