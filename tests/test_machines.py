@@ -533,3 +533,163 @@ def test_urdf_without_inertia_exits_2_naming_the_link(tmp_path, case):
     with pytest.raises(ValueError, match="link 'tool' has a zero inertia tensor"):
         load_urdf_chain(tmp_path / "r.urdf")
     load_urdf_chain(text=_no_inertial(text, "tool"))
+
+
+# ---- an arm in TOML = the same arm from SerialArm.from_dh = its URDF twin = pinocchio -----
+def _random_dh_deg(rng, n):
+    """A general standard-DH chain in the units of a machine file: every alpha, d, theta
+    offset non-zero, COMs off every axis, full inertia tensors (products of inertia),
+    viscous friction."""
+    sign = rng.choice([-1.0, 1.0], n)
+    return dict(a=rng.uniform(0.05, 0.6, n) * sign, alpha_deg=rng.uniform(10.0, 170.0, n) * sign,
+                d=rng.uniform(0.05, 0.4, n) * rng.choice([-1.0, 1.0], n),
+                off_deg=rng.uniform(10.0, 170.0, n) * rng.choice([-1.0, 1.0], n),
+                mass=rng.uniform(0.5, 6.0, n), com=rng.uniform(-0.3, 0.3, (n, 3)),
+                inertia=np.stack([(I + I.T) / 2 for I in (random_inertia(rng)
+                                                          for _ in range(n))]),
+                damping=rng.uniform(0.1, 2.0, n))
+
+
+def _links_table(p, locked=None):
+    locked = locked or {}
+    return [{"name": f"j{i}", "a_m": float(p["a"][i]), "alpha_deg": float(p["alpha_deg"][i]),
+             "d_m": float(p["d"][i]), "theta_offset_deg": float(p["off_deg"][i]),
+             "mass_kg": float(p["mass"][i]), "com_m": [float(v) for v in p["com"][i]],
+             "inertia_kg_m2": [float(p["inertia"][i][r, c]) for r, c in
+                               ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))],
+             "damping_N_m_s_per_rad": float(p["damping"][i]),
+             **({"locked_deg": locked[i]} if i in locked else {})}
+            for i in range(len(p["a"]))]
+
+
+def _rotary(n):
+    return [{"kind": "rotary", "area_1": 1e-4, "area_2": 1e-4, "q_min_deg": -170.0,
+             "q_max_deg": 170.0} for _ in range(n)]
+
+
+def _scenario_file(tmp_path, arm, n):
+    import tomli_w
+
+    data = _scenario_dict(arm)
+    data["trajectory"]["joint"] = [{"kind": "constant", "offset_deg": 0.0}] * n
+    path = tmp_path / "s.toml"
+    path.write_text(tomli_w.dumps(data))
+    return path
+
+
+GRAVITY = (1.2, -0.7, -9.7)  # tilted: every component acts
+
+
+def test_toml_arm_is_the_from_dh_arm(tmp_path, rng):
+    """A general 5-link arm (non-zero alpha, d and theta offsets, off-axis COMs, full
+    inertia tensors, friction, a tilted gravity, link 3 locked at 37 deg) written as a
+    machine TOML file and read through a scenario gives bitwise the same M, C, G, J and
+    fk as `SerialArm.from_dh` on the same numbers (rad = deg2rad of the file's degrees),
+    at random q, qd; and the same damping."""
+    import tomli_w
+
+    from hydroftc.scenario import arm_model
+
+    n = 5
+    p = _random_dh_deg(rng, n)
+    machine = {"name": "general", "gravity_m_per_s2": list(GRAVITY),
+               "links": _links_table(p, locked={2: 37.0}), "actuators": _rotary(n - 1)}
+    (tmp_path / "general.toml").write_text(tomli_w.dumps(machine))
+    model = arm_model(load_scenario(_scenario_file(tmp_path, "general.toml", n - 1)))
+    assert model.joint_names == ("j0", "j1", "j3", "j4")
+    ref = SerialArm.from_dh(a=p["a"], alpha=np.deg2rad(p["alpha_deg"]), d=p["d"],
+                            theta_offset=np.deg2rad(p["off_deg"]), mass=p["mass"],
+                            com=p["com"], inertia=p["inertia"], gravity=GRAVITY,
+                            damping=p["damping"]).lock({2: float(np.deg2rad(37.0))})
+    got = model.arm
+    assert got.n == ref.n == n - 1
+    for a, b in zip(got.data, ref.data, strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(got.joint_damping(), ref.joint_damping())
+    assert np.all(got.joint_damping() > 0)
+    for _ in range(10):
+        q = rng.uniform(-np.pi, np.pi, n - 1)
+        qd = rng.uniform(-2.0, 2.0, n - 1)
+        np.testing.assert_array_equal(got.mass_matrix(q), ref.mass_matrix(q))
+        np.testing.assert_array_equal(got.coriolis(q, qd), ref.coriolis(q, qd))
+        np.testing.assert_array_equal(got.gravity_torque(q), ref.gravity_torque(q))
+        np.testing.assert_array_equal(got.jacobian(q), ref.jacobian(q))
+        np.testing.assert_array_equal(got.fk(q), ref.fk(q))
+        # a non-trivial arm: every term is present
+        assert np.min(np.abs(ref.coriolis(q, qd) @ qd)) > 0
+        assert np.min(np.abs(ref.gravity_torque(q))) > 0
+
+
+def _dh_urdf(p):
+    """The URDF twin of a standard-DH chain: joint i (axis z of DH frame i-1, origin rpy =
+    its theta offset) moves a massless rotor link, a fixed joint Tz(d) Tx(a) Rx(alpha)
+    carries DH frame i, link ``f<i>`` with link i's mass, COM and inertia; the tip is the
+    last DH frame's origin."""
+    parts = ['<robot name="twin">', '<link name="base"/>']
+    parent = "base"
+    for i in range(len(p["a"])):
+        I = p["inertia"][i]
+        parts.append(f'<joint name="j{i}" type="revolute"><parent link="{parent}"/>'
+                     f'<child link="r{i}"/><origin xyz="0 0 0" rpy="0 0 '
+                     f'{np.deg2rad(p["off_deg"][i]):.17g}"/><axis xyz="0 0 1"/>'
+                     '<limit lower="-2.9" upper="2.9" effort="1" velocity="1"/></joint>')
+        parts.append(f'<link name="r{i}"/>')
+        parts.append(f'<joint name="fix{i}" type="fixed"><parent link="r{i}"/>'
+                     f'<child link="f{i}"/><origin xyz="{p["a"][i]:.17g} 0 {p["d"][i]:.17g}" '
+                     f'rpy="{np.deg2rad(p["alpha_deg"][i]):.17g} 0 0"/></joint>')
+        parts.append(_link(f"f{i}", p["mass"][i], p["com"][i], [0.0, 0.0, 0.0], I))
+        parent = f"f{i}"
+    parts.append("</robot>")
+    return "\n".join(parts)
+
+
+def test_toml_arm_and_its_urdf_twin_agree_with_pinocchio(tmp_path, rng):
+    """The same general 5-DOF arm as a TOML machine (DH) and as a URDF file (each through
+    a scenario) and pinocchio's model of that URDF: M (CRBA), C qd and inverse dynamics
+    (RNEA), G, the tip's position Jacobian and fk agree to 1e-9 at random q, qd, qdd,
+    with a tilted gravity."""
+    pin = pytest.importorskip("pinocchio")
+    import tomli_w
+
+    from hydroftc.scenario import arm_model
+
+    n = 5
+    p = _random_dh_deg(rng, n)
+    p["damping"] = np.zeros(n)  # pinocchio's RNEA has no joint friction
+    text = _dh_urdf(p)
+    (tmp_path / "twin.urdf").write_text(text)
+    machine = {"name": "general", "gravity_m_per_s2": list(GRAVITY),
+               "links": _links_table(p), "actuators": _rotary(n)}
+    (tmp_path / "general.toml").write_text(tomli_w.dumps(machine))
+    toml_arm = arm_model(load_scenario(_scenario_file(tmp_path, "general.toml", n))).arm
+    twin = arm_model(load_scenario(_scenario_file(
+        tmp_path, {"urdf": "twin.urdf", "gravity_m_per_s2": list(GRAVITY),
+                   "actuators": _rotary(n)}, n)))
+    assert twin.joint_names == tuple(f"j{i}" for i in range(n))
+    urdf_arm = twin.arm
+    model = pin.buildModelFromXML(text)
+    model.gravity.linear = np.array(GRAVITY)
+    data = model.createData()
+    fid = model.getFrameId(f"f{n - 1}")
+    tol = dict(rtol=1e-9, atol=1e-9)
+    for _ in range(8):
+        q = rng.uniform(-np.pi, np.pi, n)
+        qd = rng.uniform(-2.0, 2.0, n)
+        qdd = rng.uniform(-5.0, 5.0, n)
+        M_ref = pin.crba(model, data, q)
+        M_ref = np.triu(M_ref) + np.triu(M_ref, 1).T
+        g_ref = pin.computeGeneralizedGravity(model, data, q)
+        c_ref = pin.rnea(model, data, q, qd, np.zeros(n)) - g_ref
+        tau_ref = pin.rnea(model, data, q, qd, qdd)
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        J_ref = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+        x_ref = data.oMf[fid].translation
+        for arm in (toml_arm, urdf_arm):
+            np.testing.assert_allclose(arm.mass_matrix(q), M_ref, **tol)
+            np.testing.assert_allclose(arm.coriolis(q, qd) @ qd, c_ref, **tol)
+            np.testing.assert_allclose(arm.gravity_torque(q), g_ref, **tol)
+            np.testing.assert_allclose(arm.inverse_dynamics(q, qd, qdd), tau_ref, **tol)
+            np.testing.assert_allclose(arm.jacobian(q), J_ref, **tol)
+            np.testing.assert_allclose(arm.fk(q), x_ref, **tol)
+        np.testing.assert_allclose(toml_arm.coriolis(q, qd), urdf_arm.coriolis(q, qd), **tol)
