@@ -152,6 +152,34 @@ def test_urdf_refuses_prismatic_joints():
         load_urdf_chain(text=text)
 
 
+def test_urdf_refuses_mimic_joints_and_moving_branches_with_mass():
+    """A <mimic> joint on the chain is no independent DOF; a link with mass below a moving
+    joint off the chain would move without being modelled: both refused, named. A massless
+    moving branch (a sensor frame) and a branch on a fixed joint (merged) are accepted."""
+    text = random_urdf(np.random.default_rng(3), 3)
+    mimic = text.replace('<axis', '<mimic joint="j0" multiplier="1"/><axis', 2)
+    mimic = mimic.replace('<mimic joint="j0" multiplier="1"/><axis', '<axis', 1)
+    with pytest.raises(ValueError, match="joint 'j1' mimics another joint"):
+        load_urdf_chain(text=mimic)
+    I = np.eye(3) * 1e-3
+
+    def branch(kind, mass):
+        return text.replace("</robot>", (
+            _link("side", mass, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], I)
+            + f'<joint name="side_j" type="{kind}"><parent link="l1"/><child link="side"/>'
+            '<origin xyz="0 0.1 0" rpy="0 0 0"/><axis xyz="0 0 1"/>'
+            '<limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>'))
+
+    with pytest.raises(ValueError, match="link 'side' hangs below a moving joint"):
+        load_urdf_chain(text=branch("revolute", 0.5), tip_link="tip")
+    free = load_urdf_chain(text=branch("revolute", None), tip_link="tip")
+    ref = load_urdf_chain(text=text)
+    q = np.array([0.3, -0.4, 0.5])
+    np.testing.assert_allclose(free.arm.mass_matrix(q), ref.arm.mass_matrix(q), rtol=1e-12)
+    fixed = load_urdf_chain(text=branch("fixed", 0.5), tip_link="tip")
+    assert fixed.arm.mass_matrix(q)[0, 0] > ref.arm.mass_matrix(q)[0, 0]
+
+
 def _scenario_dict(arm):
     return {"name": "m", "arm": arm, "time": {"t_end": 0.1},
             "trajectory": {"mode": "joint", "joint": [
@@ -501,7 +529,17 @@ def _bad_tensor(text, link):
     return head + f'<link name="{link}">' + body + "</link>" + tail
 
 
+def _no_mass(text, link):
+    head, _, rest = text.partition(f'<link name="{link}">')
+    body, _, tail = rest.partition("</link>")
+    import re
+
+    return head + f'<link name="{link}">' + re.sub(r"<mass [^>]*/>", "", body) + \
+        "</link>" + tail
+
+
 URDF_BAD = {
+    "no_mass_element": (_no_mass, "has <inertial> without <mass"),
     "no_inertia_element": (_strip_inertia, "has a mass but no <inertia>"),
     "zero_inertia": (_zero_inertia, "has a zero inertia tensor"),
     "no_inertial": (_no_inertial, "has no <inertial> mass and inertia"),

@@ -18,7 +18,8 @@ moving joint off it, is refused. The conversion is exact, not an approximation:
    frame.
 
 Refused, with a message naming the joint or link: a joint type other than ``revolute``,
-``continuous`` or ``fixed`` on the chain (prismatic, floating, planar); a link with mass
+``continuous`` or ``fixed`` on the chain (prismatic, floating, planar), and a ``<mimic>``
+joint on it; a link with mass
 below a moving joint off the chain (a moving branch); a body moved by a chain joint without
 mass (no ``<inertial>`` on it or on the links fixed to it); and on such a body a link with
 ``<inertial>`` but no ``<mass>``, a mass without ``<inertia>``, a zero inertia tensor with
@@ -181,6 +182,10 @@ def load_urdf_chain(path: str | Path | None = None, *, text: str | None = None,
         if el.get("type") not in ("revolute", "continuous"):
             raise ValueError(f"urdf: joint {el.get('name')!r} is {el.get('type')!r}; only "
                              "revolute, continuous and fixed joints are supported")
+    for el in chain:
+        if el.find("mimic") is not None:
+            raise ValueError(f"urdf: joint {el.get('name')!r} mimics another joint (no "
+                             "independent DOF); mimic joints are not supported")
     if not chain:
         raise ValueError("urdf: no revolute joint between base_link and tip_link")
     chain_names = [el.get("name") for el in chain]
