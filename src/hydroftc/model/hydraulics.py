@@ -11,7 +11,8 @@ Geometry ``x_a(q)`` and ``dx_a/dq`` (the paper's ``J_a``, ref. [12]):
   ``q = 0``: ``L(q) = sqrt(r1^2 + r2^2 - 2 r1 r2 cos(q + phi))``, ``x_a = L - L_retracted``,
   ``dx_a/dq = r1 r2 sin(q + phi) / L``. Areas in m^2 (head ``A1``, rod side ``A2``).
   ``L_retracted`` defaults to ``|r1 - r2|`` (pivots aligned); `ActuatorSpec.retracted_length`
-  sets it (the machines of `hydroftc.model.machines` put ``x_a = 0`` at the joint's ``q_min``).
+  sets it (the machines of `hydroftc.model.machines` put ``x_a = 0`` at the shortest length
+  over the joint range, fully retracted, and check the range against ``stroke_m``).
 
 Chamber continuity (6), with ``V1 = V10 + A1 x_a`` and ``V2 = V20 - A2 x_a``::
 
