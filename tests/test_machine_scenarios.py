@@ -149,3 +149,26 @@ def test_excavator_contact_force_fault(excavator_contact_short):
     assert float(np.abs(err).max()) < 0.5
     late = (f.sel(variant="no_ftc") - f.sel(variant="ftc_best")).where(ds.time >= 0.45)
     assert float(late.mean()) > 25.0
+
+
+@pytest.mark.parametrize("name", ["excavator_free", "excavator_contact"])
+def test_cylinder_case_studies_through_the_cli(tmp_path, name):
+    """The bundled cylinder case studies run through `hydroftc run` (0.1 s, every
+    variant): exit 0, status ok for each variant, the machine's joint names in results.nc
+    and the tracking error still small (no fault yet)."""
+    from typer.testing import CliRunner
+
+    from hydroftc.cli import app
+
+    out = tmp_path / name
+    res = CliRunner().invoke(app, ["run", name, "--t-end", "0.1", "--no-plots",
+                                   "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "ok"
+    assert set(metrics["variants"]) == set(load_scenario(name).variants)
+    assert {v["status"] for v in metrics["variants"].values()} == {"ok"}
+    ds = xr.open_dataset(out / "results.nc")
+    assert list(ds.joint.values) == ["boom", "arm", "bucket"]
+    assert np.rad2deg(np.abs(ds.q - ds.q_desired)).max().item() < 0.1  # 0.04 deg measured
+    ds.close()
