@@ -39,6 +39,9 @@ from hydroftc.model.arm import (
 from hydroftc.model.environment import E_OFFSET, E_ON, Wall, nb_contact_force
 from hydroftc.model.hydraulics import (
     H_CLEAK,
+    H_PMAX,
+    H_PMIN,
+    H_UMAX,
     N_H,
     ActuatorSpec,
     actuator_table,
@@ -159,7 +162,11 @@ def reference_rk4(arm, hyd, env, x, u, tau_dist, dt):
     k2 = reference_rhs(arm, hyd, env, x + 0.5 * dt * k1, u, tau_dist)[0]
     k3 = reference_rhs(arm, hyd, env, x + 0.5 * dt * k2, u, tau_dist)[0]
     k4 = reference_rhs(arm, hyd, env, x + dt * k3, u, tau_dist)[0]
-    return x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    out = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    n = arm.n  # the step ends with the projection onto [p_min, p_max] (model.plant)
+    for c in range(2 * n):
+        out[2 * n + c] = min(max(out[2 * n + c], hyd[c % n, H_PMIN]), hyd[c % n, H_PMAX])
+    return out
 
 
 # ---- generic physics == model modules ------------------------------------------------------
@@ -466,3 +473,31 @@ def test_generated_fastmath_contract_arcp_only():
     bad[1] = np.nan
     mod.rk4_step(p, make_work(p), bad, u, 1e-4)
     assert not np.all(np.isfinite(bad))
+
+
+def test_rk4_step_projects_pressures_like_the_model_plant(rng):
+    """A step from chambers at the cavitation floor and the relief, with the valve driving
+    them further: generic and generated `rk4_step` end exactly on ``[p_min, p_max]`` and
+    agree with `hydroftc.model.plant.nb_rk4_step` (the kernel before issue 10) to 1e-12."""
+    from hydroftc.model.plant import make_plant_work, nb_rk4_step
+
+    arm, hyd, env = case("paper")
+    n = arm.n
+    p = pack_params(arm, hyd, env)
+    mod = codegen.generated(p)
+    projected = 0
+    for trial in range(4):
+        x, u = random_state(rng, hyd)
+        x[2 * n:3 * n] = hyd[:, H_PMIN] + 1.0  # P1 just above the floor, P2 just below relief
+        x[3 * n:] = hyd[:, H_PMAX] - 1.0
+        u[:] = -hyd[:, H_UMAX] if trial % 2 else hyd[:, H_UMAX]
+        ref = x.copy()
+        nb_rk4_step(arm.data, hyd, env, make_plant_work(arm.data, n), ref, u, 1e-3)
+        for step in (physics.rk4_step, mod.rk4_step):
+            xs = x.copy()
+            step(p, make_work(p), xs, u, 1e-3)
+            close_state(xs, ref, n, 1e-12)
+            pr = xs[2 * n:].reshape(2, n)
+            assert np.all(pr >= hyd[:, H_PMIN]) and np.all(pr <= hyd[:, H_PMAX])
+            projected += int(np.sum((pr == hyd[:, H_PMIN]) | (pr == hyd[:, H_PMAX])))
+    assert projected > 0  # the projection was exercised

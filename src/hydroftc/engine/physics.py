@@ -120,7 +120,7 @@ jit = nb.njit(cache=True, nogil=True, error_model="numpy")
 
 # Scalar functions with a branch on a run-time value: the code generator emits calls to them.
 BRANCHING_PRIMITIVES = ("_signed_root", "_root_select", "_root_select_ge", "_saturate",
-                        "_limit_rate", "_floor", "_wall_normal", "_flag_not_positive")
+                        "_limit_rate", "_floor", "_wall_normal", "_flag_not_positive", "_clip")
 
 
 # ---- branching primitives (scalars only) ---------------------------------------------------
@@ -187,6 +187,16 @@ def _wall_normal(pen, vn, ke, de):
     if fn <= 0.0:
         return 0.0
     return fn
+
+
+@jit
+def _clip(x, lo, hi):
+    """``x`` projected onto ``[lo, hi]`` (lo tested first, as `hydroftc.model.plant.nb_rk4_step`)."""
+    if x < lo:
+        return lo
+    if x > hi:
+        return hi
+    return x
 
 
 @jit
@@ -811,7 +821,9 @@ def plant_rhs(p, w, x, u, dx):
 def rk4_step(p, w, x, u, dt):
     """Advance the plant state ``x`` (4n,) in place by one classical RK4 step of ``dt`` s.
 
-    The valve input u (n,) V and w's TAU_DIST are held over the step (zero-order hold).
+    The valve input u (n,) V and w's TAU_DIST are held over the step (zero-order hold). Ends
+    with the projection of the chamber pressures onto ``[p_min, p_max]`` (module
+    `hydroftc.model.plant`: an RK4 step can pass a limit between its stage evaluations).
     Sets w's FLAG when M was not positive definite at a stage; other blocks of w are scratch.
     """
     m = 4 * int(p[P_N])
@@ -833,6 +845,13 @@ def rk4_step(p, w, x, u, dt):
     plant_rhs(p, w, xs, u, w[o4:o4 + m])
     for j in range(m):
         x[j] += dt / 6.0 * (w[o1 + j] + 2.0 * w[o2 + j] + 2.0 * w[o3 + j] + w[o4 + j])
+    # cavitation floor and relief: every returned state has p_min <= P <= p_max, Pa (the
+    # projection of hydroftc.model.plant.nb_rk4_step; the kernel's bounds check is exact)
+    n = m // 4
+    ohyd = int(p[P_HYD])
+    for c in range(2 * n):
+        row = ohyd + (c % n) * N_H
+        x[2 * n + c] = _clip(x[2 * n + c], p[row + H_PMIN], p[row + H_PMAX])
 
 
 # ---- fused model evaluations for the controller and the observers ---------------------------
