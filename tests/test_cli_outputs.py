@@ -250,11 +250,11 @@ def test_simulate_api_stops_at_ctrl_c_and_keeps_the_rows(variant_run, monkeypatc
     real = K.run_kernel
     calls = {"n": 0}
 
-    def interrupted_kernel(inp, buf, step0, step1, row0):
+    def interrupted_kernel(inp, buf, step0, step1, row0, loop=None):
         calls["n"] += 1
         if calls["n"] == 12:  # the compile call, then 10 chunks, then Ctrl-C
             raise KeyboardInterrupt
-        return real(inp, buf, step0, step1, row0)
+        return real(inp, buf, step0, step1, row0, loop)
 
     monkeypatch.setattr(K, "run_kernel", interrupted_kernel)
     ds = simulate("case1", t_end=0.05)

@@ -115,10 +115,12 @@ def test_only_the_sensor_plant_check_and_save_stages_touch_the_plant():
     the explicitly labelled oracle), and in the loop only as arguments to those."""
     tree = ast.parse(inspect.getsource(K))
     plant_names = {"buf.x", "buf.pw", "inp.arm", "inp.hyd", "inp.env", "inp.faults",
-                   "buf.fault_state", "buf.fp", "f1", "f2", "x", "pw"}
+                   "buf.fault_state", "buf.fp", "f1", "f2", "x", "pw",
+                   # issue 10: plant parameters and work of the engine, the sensors' view
+                   "inp.p", "buf.wp", "inp.sense", "buf.sense", "wp"}
     allowed_funcs = {"_sense", "_plant_outputs", "_check_state", "_save_row",
-                     "_oracle_state"}
-    allowed_calls = allowed_funcs | {"nb_rk4_step"}
+                     "_oracle_state", "_plant_step"}
+    allowed_calls = allowed_funcs
     funcs = {f.name: f for f in tree.body if isinstance(f, ast.FunctionDef)}
     assert allowed_funcs <= set(funcs)
     offending = []
@@ -141,7 +143,7 @@ def test_only_the_sensor_plant_check_and_save_stages_touch_the_plant():
                 continue
             # the bare names f1, f2, x, pw are plant truth only where they are assigned
             # from it; `buf.x` etc. are always plant truth
-            if key in plant_names and not (key in {"f1", "f2", "x", "pw"}
+            if key in plant_names and not (key in {"f1", "f2", "x", "pw", "wp"}
                                            and isinstance(sub.ctx, ast.Store)):
                 offending.append((name, sub.lineno, key))
     assert not offending, offending
@@ -226,6 +228,7 @@ def test_fault_onset_takes_effect_at_its_exact_sample():
 def test_estimators_use_the_assumed_noise_and_the_nominal_wall():
     """[estimator_assumptions] sets the jump-hold gate and the EKF's R; model_mismatch moves
     and stiffens the plant's wall while the observers keep the nominal one."""
+    from hydroftc.engine.layout import P_WALL
     from hydroftc.model.environment import E_KE, E_OFFSET
 
     sc = load_scenario("case2").replace(**{
@@ -234,9 +237,11 @@ def test_estimators_use_the_assumed_noise_and_the_nominal_wall():
         "model_mismatch.wall_stiffness_scale": 1.2, "model_mismatch.wall_offset_m": 0.003})
     inp = build_setup(sc, t_end=0.1).inputs["ftc_best"]
     assert inp.det.thr[0] == pytest.approx(np.deg2rad(6 * 0.02))
-    assert inp.noise_sigma[0] == pytest.approx(np.deg2rad(0.5))
-    assert inp.env[E_KE] == pytest.approx(1.2 * inp.env_m[E_KE])
-    assert inp.env[E_OFFSET] == pytest.approx(inp.env_m[E_OFFSET] + 0.003)
+    assert inp.sense.noise_sigma[0] == pytest.approx(np.deg2rad(0.5))
+    env = inp.p[int(inp.p[P_WALL]):]  # the wall blocks of the plant's and the model's p
+    env_m = inp.p_m[int(inp.p_m[P_WALL]):]
+    assert env[E_KE] == pytest.approx(1.2 * env_m[E_KE])
+    assert env[E_OFFSET] == pytest.approx(env_m[E_OFFSET] + 0.003)
     assert inp.ekf.r[0] == pytest.approx(np.deg2rad(0.02) ** 2 + 1e-10)
 
 

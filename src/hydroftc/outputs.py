@@ -185,19 +185,19 @@ def _human_seconds(s: float) -> str:
     return f"{s / 86400:.3g} days"
 
 
-COMPILE_SECONDS = 150  # cold compile of the closed-loop kernel on a laptop-class core
+COMPILE_SECONDS = 40  # cold compile of a generated closed-loop kernel on a busy 2-core machine
 
 
 def kernel_is_cached() -> bool:
-    """True when numba's disk cache holds a compiled closed-loop kernel (a later start
-    loads it in about a second); False before the first run."""
-    from .simulate import kernel
+    """True when numba's disk cache holds a compiled generated closed-loop kernel
+    (`hydroftc.engine.codegen.generated_kernel`; a later start loads it in about a
+    second); False before the first run."""
+    from .engine.codegen import cache_dir
 
-    name = Path(kernel.__file__).stem
-    dirs = [Path(kernel.__file__).parent / "__pycache__"]
+    dirs = [cache_dir() / "__pycache__"]
     if os.environ.get("NUMBA_CACHE_DIR"):
         dirs.append(Path(os.environ["NUMBA_CACHE_DIR"]))
     for d in dirs:
-        if d.is_dir() and any(d.rglob(f"{name}.run_kernel-*.nbi")):
+        if d.is_dir() and any(d.rglob("hydroftc_kernel_*.run_loop-*.nbi")):
             return True
     return False

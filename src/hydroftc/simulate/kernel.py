@@ -1,23 +1,39 @@
 """The closed loop of Fig. 2 in one numba-compiled loop with no allocation per step.
 
-Per control step (every ``ctrl_every`` plant steps): sensors with faults and noise (9),
-Levant differentiator (Remark 1), observers (13)/(38) and the leakage ESO, the
-reconfiguration switch, the outer loop (trajectory, or PB-IC (2)-(3) and inverse
-kinematics), the FBSMC (27)-(31). Per plant step: RK4 of the plant with the valve input held,
-physical-bounds checks, decimated saving.
+`run_loop` is a short loop over named stages. Per control step (every ``ctrl_every`` plant
+steps): `_references`, `_sense` (sensors (9) with faults and noise), `_start_estimators`
+(first sample only), `_estimate` (Levant differentiator (Remark 1), observers (13)/(38),
+the jump-hold observer, the EKF), `_select` (the estimator that feeds the loop, detector
+flags), `_reconfigure` (the switch of Fig. 2), `_outer_loop` (PB-IC (2)-(3) and inverse
+kinematics, task mode), `_inner_controller` (FBSMC (27)-(31) and the leakage ESO). Per plant
+step: `_save_row` (decimated), `_plant_step` (RK4 of the plant with the valve input held),
+`_check_state` (physical bounds).
 
-Everything the loop needs arrives in `KernelInput` (parameters as flat arrays, integer mode
-flags) and `KernelBuffers` (work arrays allocated once by the runner).
+Physics. The plant and the nominal model are evaluated by the engine (`hydroftc.engine`) on
+flat arrays: ``inp.p`` / ``buf.wp`` (plant parameters and work) and ``inp.p_m`` /
+``buf.wm`` (nominal model). This file is also the template of the generated kernels:
+`hydroftc.engine.codegen.generated_kernel` copies it into a module after the straight-line
+physics of an arm structure, dropping the block of generic physics imports marked below, so
+the same stages call the specialised functions (``rk4_step``, ``plant_outputs``,
+``controller_terms``, ``model_acceleration``, ``kinematics``, ``fk``, ``jacobian``). Compiled
+as it stands, this module is the generic engine path (any arm, no code generation).
+
+Layouts. ``buf.sig`` (N_SIG, n) holds the controller's per-joint signals of the last control
+step (rows `SIG_*`, saved with the plant state), ``buf.ax`` (N_AX, 3) its 3-vectors (rows
+`AX_*`), ``buf.mem`` (N_MEM, n) the controller's memory between steps (rows `MEM_*`),
+``buf.scr`` (N_SCR, n) and ``buf.scr3`` (N_SCR3, 3) scratch (rows `SCR_*`, `SCR3_*`, one
+meaning each). ``inp.config`` (int64, `C_*`) and ``inp.settings`` (float64, `R_*`) carry
+the scenario's integer modes and real settings.
 
 What the controller may see: only the `_sense` stage reads the plant (state ``x``, its
-outputs in ``pw``, the plant's parameters ``inp.arm``/``inp.hyd``/``inp.env`` and the
-fault table); it writes the sensor readings ``y`` (encoders), ``pm`` (chamber pressures),
-``fm`` (force sensor). Observers, the reconfiguration switch and the controllers work on
-those readings and on the nominal model (``*_m``) only; besides `_sense`, the plant state
-is touched by the plant step, the bounds check and the saving of outputs (tests check
-this on the source). Noise sample ``k`` (the control-step index) of each sensor channel is
-a function of the seed, the channel and ``k`` only (`faults.nb_normal`), so a run gives
-the same samples however it is split into chunks.
+outputs in ``wp``, the plant's parameters ``p`` and the fault table); it writes the sensor
+readings ``y`` (encoders), ``pm`` (chamber pressures), ``fm`` (force sensor). Observers,
+the reconfiguration switch and the controllers work on those readings and on the nominal
+model (``p_m``) only; besides `_sense`, the plant state is touched by the plant step, the
+bounds check and the saving of outputs (tests check this on the source). Noise sample ``k``
+(the control-step index) of each sensor channel is a function of the seed, the channel and
+``k`` only (`faults.nb_normal`), so a run gives the same samples however it is split into
+chunks.
 """
 
 from __future__ import annotations
@@ -26,41 +42,33 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import jit, jit_entry
-from ..control.fbsmc import nb_sign
-from ..control.ik import nb_ik_step
-from ..control.impedance import nb_impedance_step
-from ..control.trajectories import nb_eval
-from ..estimation.detector import nb_detector_step, nb_jump_hold_step
-from ..estimation.ekf import nb_ekf_step
-from ..estimation.eso import nb_eso_step, nb_leakage_step
-from ..estimation.levant import nb_levant_step
-from ..faults import nb_fault_values, nb_normal
-from ..model.arm import (
-    nb_bias,
-    nb_cholesky_solve,
-    nb_fk,
-    nb_jacobian,
-    nb_kinematics,
-    nb_mass_matrix,
-    nb_passivity_torque,
-)
-from ..model.environment import E_KE, E_NX, E_NY, E_NZ, E_OFFSET, E_ON, nb_contact_force
-from ..model.hydraulics import (
-    H_A1,
-    H_A2,
-    H_PMAX,
-    H_PMIN,
-    H_QMAX,
-    H_QMIN,
-    H_UMAX,
-    nb_geometry,
-    nb_valve_x3_rate,
-    nb_x3_terms,
-    saturate,
-)
-from ..model.plant import nb_rk4_step
-from . import signals as S
+from hydroftc._jit import jit
+from hydroftc.control.fbsmc import nb_sign
+from hydroftc.control.ik import nb_ik_step
+from hydroftc.control.impedance import nb_impedance_step
+from hydroftc.control.trajectories import nb_eval
+from hydroftc.engine import physics as _physics
+from hydroftc.engine.layout import P_HYD, P_WALL, W_F, W_FLAG, W_J, W_X
+from hydroftc.engine.physics import _saturate, geometry, valve_x3_rate, x3_terms
+from hydroftc.engine.status import Status
+from hydroftc.estimation.detector import nb_detector_step, nb_jump_hold_step
+from hydroftc.estimation.ekf import nb_ekf_step
+from hydroftc.estimation.eso import nb_eso_step, nb_leakage_step
+from hydroftc.estimation.levant import nb_levant_step
+from hydroftc.faults import nb_fault_values, nb_normal
+from hydroftc.model.environment import E_KE, E_NX, E_NY, E_NZ, E_OFFSET, E_ON
+from hydroftc.model.hydraulics import H_A1, H_A2, H_PMAX, H_PMIN, H_QMAX, H_QMIN, H_UMAX, N_H
+from hydroftc.simulate import signals as S
+
+# ---- generic physics (a generated kernel replaces this block with its own functions) ----
+controller_terms = _physics.controller_terms
+fk = _physics.fk
+jacobian = _physics.jacobian
+kinematics = _physics.kinematics
+model_acceleration = _physics.model_acceleration
+plant_outputs = _physics.plant_outputs
+rk4_step = _physics.rk4_step
+# ---- end of generic physics ----
 
 # configuration integers (indices into KernelInput.config)
 C_STEPS, C_CTRL_EVERY, C_SAVE_EVERY, C_MODE, C_MODEL_STATE, C_RQ, C_RQD, C_RF, C_X3D, \
@@ -68,6 +76,8 @@ C_STEPS, C_CTRL_EVERY, C_SAVE_EVERY, C_MODE, C_MODEL_STATE, C_RQ, C_RQD, C_RF, C
 N_CONFIG = 11
 MODE_JOINT = 0
 MODE_TASK = 1
+# model_state of (13) (estimation.eso.MODEL_STATES): true (oracle), measured, estimated
+MS_TRUE, MS_MEASURED, MS_ESTIMATED = range(3)
 # real-valued settings (indices into KernelInput.settings)
 # R_STEPS_PER_S: 1/dt when that is an integer (then t = step / (1/dt) is exact), else 0
 R_DT, R_IK_MU, R_IK_TOL, R_DELTA, R_GAMMA_DELTA, R_X3D_TAU, R_LEVANT_L, \
@@ -81,20 +91,57 @@ EST_PAPER, EST_JUMP_HOLD, EST_EKF, EST_PASS = range(4)
 # which tests that the reconfiguration switch is the only difference between variants.
 ESTIMATORS = {"paper_eso": EST_PAPER, "jump_hold": EST_JUMP_HOLD, "gravity_ekf": EST_EKF,
               "passthrough": EST_PASS}
-# status codes
-ST_OK, ST_NONFINITE, ST_BOUNDS, ST_IK, ST_MASS = range(5)
+# status codes (hydroftc.engine.status.Status)
+ST_OK = int(Status.OK)
+ST_NONFINITE = int(Status.NONFINITE)
+ST_BOUNDS = int(Status.BOUNDS)
+ST_IK = int(Status.IK)
+ST_MASS = int(Status.MASS)
+# buf.status entries
+STATUS_CODE, STATUS_STEP, STATUS_INDEX = range(3)
+
+# rows of buf.sig (n per row): the controller's signals of the last control step
+SIG_Y, SIG_QD_M, SIG_Q_E, SIG_QD_E, SIG_F1_E, SIG_Y_E, SIG_X1D, SIG_X2D, SIG_DX2D, SIG_X3M, \
+    SIG_X3D, SIG_S1, SIG_S2, SIG_F1 = range(14)
+N_SIG = 14
+# rows of buf.ax (3 per row)
+AX_FM, AX_F2, AX_FMODEL, AX_XD, AX_FD, AX_XREF, AX_DXREF, AX_DDXREF, AX_FC = range(9)
+N_AX = 9
+# rows of buf.mem (n per row): controller memory
+MEM_X3D_PREV, MEM_X3D_DOT, MEM_DELTA_HAT, MEM_Q_REF = range(4)
+N_MEM = 4
+# rows of buf.scr (n per row) and buf.scr3 (3 per row): scratch
+SCR_Q_C, SCR_QD_C, SCR_ACC, SCR_TMP, SCR_HVEC, SCR_FGU, SCR_TAU_MEAS, SCR_TAU_EXT = range(8)
+N_SCR = 8
+SCR3_IMP_ACC, SCR3_IK_E, SCR3_F_NET = range(3)
+N_SCR3 = 3
+
+
+class SenseInput(NamedTuple):
+    """What the sensors read of the plant's definition (the `_sense` stage only)."""
+
+    p: np.ndarray  # plant parameters (hydroftc.engine.layout)
+    faults: np.ndarray  # (n_faults, 10) fault table (hydroftc.faults)
+    noise_keys: np.ndarray  # uint64 (3n + 3,): streams of encoders, pressures P1, P2, force
+    noise_sigma: np.ndarray  # (3n + 3,) standard deviations: rad, Pa, N (same order)
+
+
+class SenseBuffers(NamedTuple):
+    """The plant's state and work as the sensors see them, and the sensor buffers."""
+
+    x: np.ndarray  # (4n,) plant state (the array of KernelBuffers.x)
+    wp: np.ndarray  # plant work (the array of KernelBuffers.wp)
+    fault_state: np.ndarray  # (n_faults,)
+    pm: np.ndarray  # (2n,) measured chamber pressures [P1 (n), P2 (n)], Pa
+    fp: np.ndarray  # (2n,) true pressure-sensor faults, Pa
 
 
 class KernelInput(NamedTuple):
-    arm: tuple  # ArmData of the plant
-    hyd: np.ndarray
-    env: np.ndarray
-    arm_m: tuple  # ArmData of the nominal model (observer, controller, IK)
-    hyd_m: np.ndarray
-    env_m: np.ndarray
+    p: np.ndarray  # plant parameters (hydroftc.engine.layout.pack_params)
+    p_m: np.ndarray  # nominal-model parameters (observers, controller, IK)
+    arm_m: tuple  # ArmData of the nominal model (EKF and IK)
     traj: np.ndarray
     traj_counts: np.ndarray
-    faults: np.ndarray
     eso: tuple  # EsoDiscrete
     fb: np.ndarray  # (n, 5) FBSMC gains
     imp: np.ndarray  # (5, 3) impedance gains
@@ -104,17 +151,15 @@ class KernelInput(NamedTuple):
     config: np.ndarray  # int64 (N_CONFIG,)
     settings: np.ndarray  # float64 (N_SETTINGS,)
     sig_off: np.ndarray  # int64 signal offsets
-    damp_m: np.ndarray  # (n,) joint friction of the nominal model
-    noise_keys: np.ndarray  # uint64 (3n + 3,): streams of encoders, pressures P1, P2, force
-    noise_sigma: np.ndarray  # (3n + 3,) standard deviations: rad, Pa, N (same order)
+    sense: SenseInput
 
 
 class KernelBuffers(NamedTuple):
-    pw: tuple  # PlantWork of the plant
-    wk_m: tuple  # ArmWork for the model evaluations
-    wk_ik: tuple  # ArmWork for inverse kinematics
     x: np.ndarray  # (4n,) plant state, in/out
-    u: np.ndarray  # (n,)
+    wp: np.ndarray  # plant work (hydroftc.engine.layout.make_work)
+    wm: np.ndarray  # nominal-model work
+    u: np.ndarray  # (n,) valve inputs, V
+    pm: np.ndarray  # (2n,) pressure-sensor readings (the array of SenseBuffers.pm), Pa
     z: np.ndarray  # (n, 3) ESO encoder part
     zf2: np.ndarray  # (3,)
     zl: np.ndarray  # (n, 2) leakage ESO
@@ -122,82 +167,54 @@ class KernelBuffers(NamedTuple):
     imp_st: np.ndarray  # (9,) impedance filter
     det_st: tuple  # DetectorState
     ekf_st: tuple  # EkfState (reset by the runner)
+    wk_ik: tuple  # ArmWork for inverse kinematics
     wk_ekf: tuple  # ArmWork for the EKF
-    fault_state: np.ndarray  # (n_faults,)
-    pm: np.ndarray  # (2n,) measured chamber pressures [P1 (n), P2 (n)], Pa
-    fp: np.ndarray  # (2n,) true pressure-sensor faults, Pa
-    M: np.ndarray  # (n, n)
-    C: np.ndarray
-    L: np.ndarray
-    J: np.ndarray  # (3, n)
-    vn: np.ndarray  # (14, n) scratch vectors
-    ve: np.ndarray  # (6, n) selected estimates, x3d, J^T F_c
-    v3: np.ndarray  # (12, 3) scratch 3-vectors
-    ctrl: np.ndarray  # (6, n) controller memory: x3d_prev, x3d_dot_f, delta_hat, q_ref...
+    ik_J: np.ndarray  # (3, n) IK scratch
+    ik_A: np.ndarray  # (n, n)
+    ik_L: np.ndarray  # (n, n)
+    mem: np.ndarray  # (N_MEM, n) controller memory
+    sig: np.ndarray  # (N_SIG, n) signals of the last control step
+    ax: np.ndarray  # (N_AX, 3)
+    scr: np.ndarray  # (N_SCR, n) scratch
+    scr3: np.ndarray  # (N_SCR3, 3) scratch
     out: np.ndarray  # (n_save, width)
     status: np.ndarray  # int64 (3,): code, step, state index
     t_fail: np.ndarray  # (1,)
+    sense: SenseBuffers  # x, wp, fault_state, pm, fp (shared arrays)
 
 
 @jit
-def _put(out, row, off, idx, vec, m):
-    base = off[idx]
-    for k in range(m):
-        out[row, base + k] = vec[k]
+def _hyd(p, j, col):
+    """Actuator-table entry ``col`` (`hydroftc.model.hydraulics.H_*`) of joint j in ``p``."""
+    return p[int(p[P_HYD]) + j * N_H + col]
 
 
 @jit
-def _plant_outputs(inp, pw, x, n):
-    """End-effector position X, velocity V and contact force F of the plant state x."""
-    for j in range(n):
-        pw.q[j] = x[j]
-    nb_kinematics(inp.arm, pw.q, pw.arm)
-    nb_fk(inp.arm, pw.arm, pw.X)
-    nb_jacobian(inp.arm, pw.arm, pw.J)
-    for r in range(3):
-        v = 0.0
-        for j in range(n):
-            v += pw.J[r, j] * x[n + j]
-        pw.V[r] = v
-    nb_contact_force(inp.env, pw.X, pw.V, pw.F)
+def _plant_outputs(inp, buf, x):
+    """End-effector position X (3,) m and contact force F (3,) N of the plant state x (views
+    into the plant work; also leaves V and J there)."""
+    wp = buf.wp
+    plant_outputs(inp.p, wp, x)
+    ox = int(inp.p[W_X])
+    oF = int(inp.p[W_F])
+    return wp[ox:ox + 3], wp[oF:oF + 3]
 
 
 @jit
-def _model_acceleration(inp, buf, q, qd, x3m, fm, out):
-    """Nominal-model acceleration ``M^-1 (tau - C qd - G - D qd + J^T (F_m - xf2_hat))``."""
-    n = q.shape[0]
-    wk = buf.wk_m
-    hvec = buf.vn[9]
-    rhs = buf.vn[8]
-    nb_kinematics(inp.arm_m, q, wk)
-    nb_mass_matrix(inp.arm_m, wk, buf.M)
-    nb_bias(inp.arm_m, wk, qd, hvec)
-    nb_jacobian(inp.arm_m, wk, buf.J)
-    for j in range(n):
-        jtf = 0.0
+def _references(traj, counts, mode, t, sig, ax):
+    """Trajectory at t: joint mode x1d, x2d, x2d' (rows of sig); task mode X_d, its two
+    derivatives and F_d (rows of ax). Returns whether a desired force is on."""
+    fd_on = False
+    if mode == MODE_JOINT:
+        for j in range(sig.shape[1]):
+            sig[SIG_X1D, j], sig[SIG_X2D, j], sig[SIG_DX2D, j] = nb_eval(traj, counts, j, t)
+    else:
         for k in range(3):
-            jtf += buf.J[k, j] * (fm[k] - buf.zf2[k])
-        _, dxdq = nb_geometry(inp.hyd_m, j, q[j])
-        rhs[j] = dxdq * x3m[j] + jtf - hvec[j] - inp.damp_m[j] * qd[j]
-    return nb_cholesky_solve(buf.M, rhs, out, buf.L)
-
-
-@jit
-def _model_force(inp, buf, q, out):
-    """Wall force of the nominal environment at fk(q): ``K_e max(0, pen) n`` (3,)."""
-    for k in range(3):
-        out[k] = 0.0
-    env = inp.env_m
-    if env[E_ON] == 0.0:
-        return
-    p = buf.v3[11]
-    nb_kinematics(inp.arm_m, q, buf.wk_m)
-    nb_fk(inp.arm_m, buf.wk_m, p)
-    pen = env[E_OFFSET] - (env[E_NX] * p[0] + env[E_NY] * p[1] + env[E_NZ] * p[2])
-    if pen > 0.0:
-        out[0] = env[E_KE] * pen * env[E_NX]
-        out[1] = env[E_KE] * pen * env[E_NY]
-        out[2] = env[E_KE] * pen * env[E_NZ]
+            ax[AX_XD, k], ax[AX_DXREF, k], ax[AX_DDXREF, k] = nb_eval(traj, counts, k, t)
+            ax[AX_FD, k] = nb_eval(traj, counts, 3 + k, t)[0]
+            if ax[AX_FD, k] != 0.0:
+                fd_on = True
+    return fd_on
 
 
 @jit
@@ -208,10 +225,9 @@ def _sense(inp, buf, k, t, h, fd_on, y, fm, f1, f2):
     faults ``f1`` (n,), ``f2`` (3,), ``buf.fp`` (2n,) for the outputs.
     """
     x = buf.x
-    pw = buf.pw
     n = y.shape[0]
-    _plant_outputs(inp, pw, x, n)
-    in_contact = pw.F[0] != 0.0 or pw.F[1] != 0.0 or pw.F[2] != 0.0
+    _, F = _plant_outputs(inp, buf, x)
+    in_contact = F[0] != 0.0 or F[1] != 0.0 or F[2] != 0.0
     nb_fault_values(inp.faults, buf.fault_state, t, h, fd_on, in_contact, f1, f2, buf.fp)
     keys = inp.noise_keys
     sig = inp.noise_sigma
@@ -226,108 +242,390 @@ def _sense(inp, buf, k, t, h, fd_on, y, fm, f1, f2):
             buf.pm[c] += sig[s] * nb_normal(keys[s], k)
     for a in range(3):
         s = 3 * n + a
-        fm[a] = pw.F[a] + f2[a]
+        fm[a] = F[a] + f2[a]
         if sig[s] > 0.0:
             fm[a] += sig[s] * nb_normal(keys[s], k)
 
 
 @jit
-def _oracle_state(buf, j, q, qd):
+def _oracle_state(x, q, qd):
     """The paper's (13) as written evaluates its model at the TRUE x1, x2: an oracle that
     only a simulation has (``model_state = "true"``; such variants are labelled oracle)."""
-    q[j] = buf.x[j]
-    qd[j] = buf.x[buf.u.shape[0] + j]
+    n = q.shape[0]
+    for j in range(n):
+        q[j] = x[j]
+        qd[j] = x[n + j]
 
 
 @jit
-def _check_state(inp, buf, step, dt):
-    """Physical-bounds check after a plant step; sets ``buf.status`` and ``buf.t_fail``."""
-    x = buf.x
-    n = buf.u.shape[0]
+def _actuator_states(p_m, pm, x3m):
+    """Measured actuator states ``x3 = A1 P1 - A2 P2`` (10) (n,) N or N m, nominal areas."""
+    n = x3m.shape[0]
+    for j in range(n):
+        x3m[j] = _hyd(p_m, j, H_A1) * pm[j] - _hyd(p_m, j, H_A2) * pm[n + j]
+
+
+@jit
+def _start_estimators(mode, estimator, sig, fm, z, zj, lev, zl, ekf_x, zf2, q_ref):
+    """First control sample: every estimator starts from the first readings and the
+    reference velocity (joint mode; 0 in task mode); the IK from the encoder readings."""
+    n = z.shape[0]
+    y = sig[SIG_Y]
+    for j in range(n):
+        v0 = sig[SIG_X2D, j] if mode == MODE_JOINT else 0.0
+        z[j, 0] = y[j]
+        z[j, 1] = v0
+        zj[j, 0] = y[j]
+        zj[j, 1] = v0
+        lev[j, 0] = y[j]
+        lev[j, 1] = v0
+        if lev.shape[1] > 2 and mode == MODE_JOINT:
+            lev[j, 2] = sig[SIG_DX2D, j]
+        zl[j, 0] = sig[SIG_X3M, j]
+        ekf_x[j] = y[j]
+        ekf_x[n + j] = v0
+        ekf_x[2 * n + j] = 0.0
+        q_ref[j] = y[j]
+    for k in range(3):
+        zf2[k] = 0.0 if estimator == EST_PASS else fm[k]
+
+
+@jit
+def _levant(lev, y, h, lipschitz, lambdas, qd_m):
+    """Levant differentiator (Remark 1) of each encoder reading; qd_m (n,) rad/s."""
+    for j in range(y.shape[0]):
+        nb_levant_step(lev[j], y[j], h, lipschitz, lambdas)
+        qd_m[j] = lev[j, 1]
+
+
+@jit
+def _model_state(ms, y, qd_m, z, q, qd):
+    """Where (13) evaluates its model: the readings (measured) or the ESO's estimates."""
+    for j in range(y.shape[0]):
+        if ms == MS_MEASURED:
+            q[j] = y[j]
+            qd[j] = qd_m[j]
+        else:
+            q[j] = z[j, 0]
+            qd[j] = z[j, 1]
+
+
+@jit
+def _model_accel(p_m, wm, q, qd, x3m, fm, zf2, f_net, out):
+    """Nominal-model acceleration ``M^-1 (J_a x3 + J^T (f_m - xf2_hat) - C qd - G - D qd)``
+    (n,) rad/s^2 (eqs. (4)-(5)); False when M is not positive definite."""
+    for k in range(3):
+        f_net[k] = fm[k] - zf2[k]
+    model_acceleration(p_m, wm, q, qd, x3m, f_net, out)
+    return wm[int(p_m[W_FLAG])] == 0.0
+
+
+@jit
+def _model_force(p_m, wm, q, out):
+    """Wall force of the nominal environment at fk(q): ``K_e max(0, pen) n`` (3,) N."""
+    for k in range(3):
+        out[k] = 0.0
+    ow = int(p_m[P_WALL])
+    if p_m[ow + E_ON] == 0.0:
+        return
+    kinematics(p_m, wm, q)
+    fk(p_m, wm)
+    ox = int(p_m[W_X])
+    pen = p_m[ow + E_OFFSET] - (p_m[ow + E_NX] * wm[ox] + p_m[ow + E_NY] * wm[ox + 1]
+                                + p_m[ow + E_NZ] * wm[ox + 2])
+    if pen > 0.0:
+        ke = p_m[ow + E_KE]
+        out[0] = ke * pen * p_m[ow + E_NX]
+        out[1] = ke * pen * p_m[ow + E_NY]
+        out[2] = ke * pen * p_m[ow + E_NZ]
+
+
+@jit
+def _estimate(inp, p_m, wm, estimator, sig, ax, scr, scr3, z, zf2, det_st, ekf_st, wk_ekf):
+    """Observers of one control step (after the model state of (13) is in scr's Q_C, QD_C).
+
+    The robust ESO (13)/(38) (its encoder part needs the model acceleration and is held
+    when another estimator feeds the loop; its force part serves every estimator), the
+    jump-hold observer (estimation/detector.py), the gravity-referenced EKF
+    (estimation/ekf.py). Returns a `Status` code (MASS when M is not positive definite).
+    """
+    n = z.shape[0]
+    y = sig[SIG_Y]
+    x3m = sig[SIG_X3M]
+    fm = ax[AX_FM]
+    q_c = scr[SCR_Q_C]
+    qd_c = scr[SCR_QD_C]
+    acc = scr[SCR_ACC]
+    q_e = sig[SIG_Q_E]
+    f_net = scr3[SCR3_F_NET]
+    if estimator == EST_PAPER:
+        if not _model_accel(p_m, wm, q_c, qd_c, x3m, fm, zf2, f_net, acc):
+            return ST_MASS
+    else:
+        for j in range(n):
+            acc[j] = 0.0  # the unused encoder part of (13) just holds
+    # model force K_e pen(fk(q_hat)) n at the selected estimator's angle estimate
+    for j in range(n):
+        if estimator == EST_JUMP_HOLD:
+            q_e[j] = det_st.zj[j, 0]
+        elif estimator == EST_EKF:
+            q_e[j] = ekf_st.x[j]
+        else:
+            q_e[j] = z[j, 0]
+    fmodel = ax[AX_FMODEL]
+    _model_force(p_m, wm, q_e, fmodel)
+    if estimator != EST_PASS:
+        nb_eso_step(inp.eso, z, zf2, y, acc, fm, fmodel)
+    if estimator == EST_JUMP_HOLD:
+        for j in range(n):
+            q_c[j] = y[j] - det_st.fhat[j]
+            qd_c[j] = det_st.zj[j, 1]
+        if not _model_accel(p_m, wm, q_c, qd_c, x3m, fm, zf2, f_net, acc):
+            return ST_MASS
+        nb_jump_hold_step(inp.det, det_st, y, acc)
+    if estimator == EST_EKF:
+        tau_meas = scr[SCR_TAU_MEAS]
+        tau_ext = scr[SCR_TAU_EXT]
+        for j in range(n):
+            q_c[j] = ekf_st.x[j]
+        kinematics(p_m, wm, q_c)
+        jacobian(p_m, wm)
+        oj = int(p_m[W_J])
+        for j in range(n):
+            _, dxdq = geometry(p_m, j, q_c[j])
+            tau_meas[j] = dxdq * x3m[j]
+            v = 0.0
+            for k in range(3):
+                v += wm[oj + k * n + j] * (fm[k] - zf2[k])
+            tau_ext[j] = v
+        if not nb_ekf_step(inp.ekf, ekf_st, inp.arm_m, wk_ekf, y, tau_meas, tau_ext):
+            return ST_MASS
+    return ST_OK
+
+
+@jit
+def _select(inp, estimator, sig, z, zf2, det_st, ekf_st):
+    """The estimates that feed the loop: q_hat, qd_hat, fault_hat, y_hat (rows of sig) of
+    the selected estimator; then the detector flags."""
+    n = z.shape[0]
+    y = sig[SIG_Y]
+    for j in range(n):
+        if estimator == EST_PASS:
+            sig[SIG_Q_E, j] = y[j]
+            sig[SIG_QD_E, j] = sig[SIG_QD_M, j]
+            sig[SIG_F1_E, j] = 0.0
+            sig[SIG_Y_E, j] = y[j]
+        elif estimator == EST_EKF:
+            sig[SIG_Q_E, j] = ekf_st.x[j]
+            sig[SIG_QD_E, j] = ekf_st.x[n + j]
+            sig[SIG_F1_E, j] = ekf_st.x[2 * n + j]
+            sig[SIG_Y_E, j] = sig[SIG_Q_E, j] + sig[SIG_F1_E, j]
+        elif estimator == EST_JUMP_HOLD:
+            sig[SIG_Q_E, j] = det_st.zj[j, 0]
+            sig[SIG_QD_E, j] = det_st.zj[j, 1]
+            sig[SIG_F1_E, j] = det_st.fhat[j]
+            sig[SIG_Y_E, j] = sig[SIG_Q_E, j] + sig[SIG_F1_E, j]
+        else:
+            sig[SIG_Q_E, j] = z[j, 0]
+            sig[SIG_QD_E, j] = z[j, 1]
+            sig[SIG_F1_E, j] = z[j, 2]
+            c = inp.eso.c[j]
+            sig[SIG_Y_E, j] = (z[j, 0] + z[j, 2] + c * y[j]) / (1.0 + c)
+    nb_detector_step(inp.det, det_st, sig[SIG_F1_E], zf2)
+
+
+@jit
+def _reconfigure(cfg, estimator, sig, ax, zf2, q_c, qd_c):
+    """The switch of Fig. 2: estimated or measured angle, velocity, force to the controller."""
+    for j in range(q_c.shape[0]):
+        q_c[j] = sig[SIG_Q_E, j] if cfg[C_RQ] else sig[SIG_Y, j]
+        qd_c[j] = sig[SIG_QD_E, j] if cfg[C_RQD] else sig[SIG_QD_M, j]
+    use_est = cfg[C_RF] != 0 and estimator != EST_PASS
+    for k in range(3):
+        ax[AX_FC, k] = ax[AX_FM, k] - zf2[k] if use_est else ax[AX_FM, k]
+
+
+@jit
+def _outer_loop(inp, buf, h):
+    """Task mode: PB-IC (2)-(3) shapes the reference X_ref, IK gives x1d, x2d, x2d' (rows
+    of sig). Returns a `Status` code (IK when the target is out of reach)."""
+    ax = buf.ax
+    sig = buf.sig
+    st = inp.settings
+    imp_acc = buf.scr3[SCR3_IMP_ACC]
+    nb_impedance_step(inp.imp, buf.imp_st, ax[AX_FC], ax[AX_FD], h, imp_acc)
+    for k in range(3):
+        ax[AX_XREF, k] = ax[AX_XD, k] + buf.imp_st[k]
+        ax[AX_DXREF, k] += buf.imp_st[3 + k]
+        ax[AX_DDXREF, k] += imp_acc[k]
+    q_ref = buf.mem[MEM_Q_REF]
+    res = nb_ik_step(inp.arm_m, buf.wk_ik, ax[AX_XREF], ax[AX_DXREF], ax[AX_DDXREF], q_ref,
+                     sig[SIG_X2D], sig[SIG_DX2D], st[R_IK_MU], inp.config[C_IK_ITERS],
+                     st[R_IK_TOL], buf.ik_J, buf.ik_A, buf.ik_L, buf.scr[SCR_TMP],
+                     buf.scr[SCR_ACC], buf.scr3[SCR3_IK_E])
+    if not res < 1e3 * st[R_IK_TOL] + 1e-6:
+        return ST_IK
+    for j in range(q_ref.shape[0]):
+        sig[SIG_X1D, j] = q_ref[j]
+    return ST_OK
+
+
+@jit
+def _inner_controller(p_m, wm, fb, cfg, st, h, first, sig, ax, mem, scr, pm, zl, u):
+    """FBSMC (27)-(31): sliding surfaces s1, s2, the desired actuator state x3d and the
+    valve input u (n,) V; then the leakage ESO's prediction input ``f + g u``."""
+    n = u.shape[0]
+    q_c = scr[SCR_Q_C]
+    qd_c = scr[SCR_QD_C]
+    acc = scr[SCR_ACC]
+    tmp = scr[SCR_TMP]
+    hvec = scr[SCR_HVEC]
+    fgu = scr[SCR_FGU]
+    s1v = sig[SIG_S1]
+    x3d_prev = mem[MEM_X3D_PREV]
+    x3d_dot = mem[MEM_X3D_DOT]
+    delta_hat = mem[MEM_DELTA_HAT]
+    F_c = ax[AX_FC]
+    for j in range(n):
+        e1 = q_c[j] - sig[SIG_X1D, j]
+        e2 = qd_c[j] - sig[SIG_X2D, j]
+        lam = fb[j, 0]
+        s1v[j] = e2 + lam * e1
+        acc[j] = sig[SIG_DX2D, j] - lam * e2  # x2s'
+        tmp[j] = sig[SIG_X2D, j] - lam * e1  # x2s
+    controller_terms(p_m, wm, q_c, qd_c, tmp, acc, hvec)  # M x2s' + C x2s + G, and J
+    oj = int(p_m[W_J])
+    for j in range(n):
+        tau_d = hvec[j] + delta_hat[j] - fb[j, 1] * s1v[j] \
+            - fb[j, 2] * np.tanh(s1v[j] / st[R_DELTA])
+        for k in range(3):
+            tau_d -= wm[oj + k * n + j] * F_c[k]
+        _, dxdq = geometry(p_m, j, q_c[j])
+        x3d = tau_d / dxdq
+        if first:
+            x3d_prev[j] = x3d
+        if cfg[C_X3D] == 0:
+            raw = (x3d - x3d_prev[j]) / h
+            tau_f = st[R_X3D_TAU]
+            if tau_f > 0.0:
+                x3d_dot[j] += (raw - x3d_dot[j]) * h / (tau_f + h)
+            else:
+                x3d_dot[j] = raw
+        else:
+            x3d_dot[j] = 0.0
+        x3d_prev[j] = x3d
+        sig[SIG_X3D, j] = x3d
+        s2 = sig[SIG_X3M, j] - x3d
+        sig[SIG_S2, j] = s2
+        p1 = pm[j]  # the valve terms (31) use the pressure sensors
+        p2 = pm[n + j]
+        f_j, _, _, _ = x3_terms(p_m, j, q_c[j], qd_c[j], p1, p2, 1.0)
+        num = -f_j + zl[j, 1] + x3d_dot[j] - fb[j, 3] * s2 \
+            - fb[j, 4] * nb_sign(s2) - dxdq * s1v[j]
+        _, g_j, _, _ = x3_terms(p_m, j, q_c[j], qd_c[j], p1, p2, num)
+        u[j] = _saturate(num / g_j if g_j > 0.0 else 0.0, _hyd(p_m, j, H_UMAX))
+        delta_hat[j] += -st[R_GAMMA_DELTA] * s1v[j] * h
+        # leakage ESO predicts over the coming step with the input just chosen
+        fgu[j] = f_j + valve_x3_rate(p_m, j, q_c[j], u[j], p1, p2)
+
+
+@jit
+def _plant_step(p, wp, x, u, dt):
+    """One RK4 step of the plant (4)-(7), (1) with the valve input u held (ZOH); ends with
+    the pressures projected onto [p_min, p_max] (`hydroftc.engine.physics.rk4_step`)."""
+    rk4_step(p, wp, x, u, dt)
+
+
+@jit
+def _check_state(p, wp, x, status, t_fail, step, dt):
+    """Physical-bounds check after a plant step; sets ``status`` (code, step, state index)
+    and ``t_fail`` (1,) s."""
+    n = x.shape[0] // 4
     for k in range(4 * n):
         if not np.isfinite(x[k]):
-            buf.status[0] = ST_NONFINITE
-            buf.status[2] = k
+            status[STATUS_CODE] = ST_NONFINITE
+            status[STATUS_INDEX] = k
             break
-    if buf.status[0] == ST_OK:
+    if status[STATUS_CODE] == ST_OK:
         for j in range(n):
-            if x[j] < inp.hyd[j, H_QMIN] or x[j] > inp.hyd[j, H_QMAX]:
-                buf.status[0] = ST_BOUNDS
-                buf.status[2] = j
+            if x[j] < _hyd(p, j, H_QMIN) or x[j] > _hyd(p, j, H_QMAX):
+                status[STATUS_CODE] = ST_BOUNDS
+                status[STATUS_INDEX] = j
                 break
             for c in (2, 3):
-                p = x[c * n + j]  # exact: the plant step keeps p in [p_min, p_max]
-                if p < inp.hyd[j, H_PMIN] or p > inp.hyd[j, H_PMAX]:
-                    buf.status[0] = ST_BOUNDS
-                    buf.status[2] = c * n + j
-    if buf.pw.flag[0] != 0:
-        buf.status[0] = ST_MASS
-    if buf.status[0] != ST_OK:
-        buf.status[1] = step + 1
-        buf.t_fail[0] = (step + 1) * dt
+                pr = x[c * n + j]  # exact: the plant step keeps p in [p_min, p_max]
+                if pr < _hyd(p, j, H_PMIN) or pr > _hyd(p, j, H_PMAX):
+                    status[STATUS_CODE] = ST_BOUNDS
+                    status[STATUS_INDEX] = c * n + j
+    if wp[int(p[W_FLAG])] != 0.0:
+        status[STATUS_CODE] = ST_MASS
+    if status[STATUS_CODE] != ST_OK:
+        status[STATUS_STEP] = step + 1
+        t_fail[0] = (step + 1) * dt
 
 
 @jit
-def _save_row(inp, buf, row, mode, y, f1, f2, fm, x1d, x3m, fmodel, Fd, Xd, Xref):
+def _save_row(inp, buf, row, mode):
     """Write output row `row`: the plant state at this step and the controller's signals
     of the last control step (true quantities are recorded here, never fed back)."""
     x = buf.x
-    pw = buf.pw
     out = buf.out
-    n = y.shape[0]
+    sig = buf.sig
+    ax = buf.ax
+    n = buf.u.shape[0]
     b = inp.sig_off
-    _plant_outputs(inp, pw, x, n)
-    q_e = buf.ve[0]
-    qd_e = buf.ve[1]
-    f1_e = buf.ve[2]
-    y_e = buf.ve[3]
-    x3d_val = buf.ve[4]
-    qd_m = buf.vn[1]
-    delta_hat = buf.ctrl[2]
-    s1v = buf.ctrl[4]
-    s2v = buf.ctrl[5]
+    p = inp.p
+    X, F = _plant_outputs(inp.sense, buf.sense, x)
     for j in range(n):
         out[row, b[S.S_Q] + j] = x[j]
-        out[row, b[S.S_QM] + j] = y[j]
-        out[row, b[S.S_QE] + j] = q_e[j]
-        out[row, b[S.S_QME] + j] = y_e[j]
-        out[row, b[S.S_QDES] + j] = x1d[j]
+        out[row, b[S.S_QM] + j] = sig[SIG_Y, j]
+        out[row, b[S.S_QE] + j] = sig[SIG_Q_E, j]
+        out[row, b[S.S_QME] + j] = sig[SIG_Y_E, j]
+        out[row, b[S.S_QDES] + j] = sig[SIG_X1D, j]
         out[row, b[S.S_QD] + j] = x[n + j]
-        out[row, b[S.S_QDE] + j] = qd_e[j]
-        out[row, b[S.S_QDM] + j] = qd_m[j]
-        out[row, b[S.S_F1] + j] = f1[j]
-        out[row, b[S.S_F1E] + j] = f1_e[j]
+        out[row, b[S.S_QDE] + j] = sig[SIG_QD_E, j]
+        out[row, b[S.S_QDM] + j] = sig[SIG_QD_M, j]
+        out[row, b[S.S_F1] + j] = sig[SIG_F1, j]
+        out[row, b[S.S_F1E] + j] = sig[SIG_F1_E, j]
         out[row, b[S.S_DET] + j] = buf.det_st.flag[j]
         out[row, b[S.S_P1] + j] = x[2 * n + j]
         out[row, b[S.S_P2] + j] = x[3 * n + j]
         out[row, b[S.S_P1M] + j] = buf.pm[j]
         out[row, b[S.S_P2M] + j] = buf.pm[n + j]
         out[row, b[S.S_U] + j] = buf.u[j]
-        out[row, b[S.S_X3] + j] = x3m[j]
-        out[row, b[S.S_X3D] + j] = x3d_val[j]
-        out[row, b[S.S_S1] + j] = s1v[j]
-        out[row, b[S.S_S2] + j] = s2v[j]
-        out[row, b[S.S_DH] + j] = delta_hat[j]
-        _, _, xl, _ = nb_x3_terms(inp.hyd, j, x[j], x[n + j], x[2 * n + j],
-                                  x[3 * n + j], 1.0)
+        out[row, b[S.S_X3] + j] = sig[SIG_X3M, j]
+        out[row, b[S.S_X3D] + j] = sig[SIG_X3D, j]
+        out[row, b[S.S_S1] + j] = sig[SIG_S1, j]
+        out[row, b[S.S_S2] + j] = sig[SIG_S2, j]
+        out[row, b[S.S_DH] + j] = buf.mem[MEM_DELTA_HAT, j]
+        _, _, xl, _ = x3_terms(p, j, x[j], x[n + j], x[2 * n + j], x[3 * n + j], 1.0)
         out[row, b[S.S_LEAK] + j] = xl
         out[row, b[S.S_LEAKE] + j] = buf.zl[j, 1]
+    zf2 = buf.zf2
     for k in range(3):
-        out[row, b[S.S_F] + k] = pw.F[k]
-        out[row, b[S.S_FM] + k] = fm[k]
-        out[row, b[S.S_FME] + k] = fmodel[k] + buf.zf2[k]
-        out[row, b[S.S_FE] + k] = fm[k] - buf.zf2[k]
-        out[row, b[S.S_FD] + k] = Fd[k]
-        out[row, b[S.S_F2] + k] = f2[k]
-        out[row, b[S.S_F2E] + k] = buf.zf2[k]
-        out[row, b[S.S_X] + k] = pw.X[k]
-        out[row, b[S.S_XD] + k] = Xd[k]
-        out[row, b[S.S_XREF] + k] = Xref[k] if mode == MODE_TASK else Xd[k]
+        out[row, b[S.S_F] + k] = F[k]
+        out[row, b[S.S_FM] + k] = ax[AX_FM, k]
+        out[row, b[S.S_FME] + k] = ax[AX_FMODEL, k] + zf2[k]
+        out[row, b[S.S_FE] + k] = ax[AX_FM, k] - zf2[k]
+        out[row, b[S.S_FD] + k] = ax[AX_FD, k]
+        out[row, b[S.S_F2] + k] = ax[AX_F2, k]
+        out[row, b[S.S_F2E] + k] = zf2[k]
+        out[row, b[S.S_X] + k] = X[k]
+        out[row, b[S.S_XD] + k] = ax[AX_XD, k]
+        out[row, b[S.S_XREF] + k] = ax[AX_XREF, k] if mode == MODE_TASK else ax[AX_XD, k]
     out[row, b[S.S_FDET]] = buf.det_st.force_flag[0]
 
 
-@jit_entry
-def run_kernel(inp, buf, step0, step1, row0):
+@jit
+def _fail(status, t_fail, code, step, t):
+    """Record a failure of a control-step stage at ``step`` (time t, s)."""
+    status[STATUS_CODE] = code
+    status[STATUS_STEP] = step
+    t_fail[0] = t
+
+
+@jit
+def run_loop(inp, buf, step0, step1, row0):
     """Run plant steps ``step0 <= step < step1`` of ``config[C_STEPS]``; returns rows saved.
 
     All loop state lives in `buf` (and noise depends on the step index only), so a run can
@@ -335,260 +633,70 @@ def run_kernel(inp, buf, step0, step1, row0):
     """
     cfg = inp.config
     st = inp.settings
-    n = buf.u.shape[0]
     dt = st[R_DT]
     steps_per_s = st[R_STEPS_PER_S]
     ctrl_every = cfg[C_CTRL_EVERY]
     save_every = cfg[C_SAVE_EVERY]
+    n_steps = cfg[C_STEPS]
     h = dt * ctrl_every
     mode = cfg[C_MODE]
-    # named scratch vectors
-    y = buf.vn[0]
-    qd_m = buf.vn[1]
-    q_c = buf.vn[2]
-    qd_c = buf.vn[3]
-    x1d = buf.vn[4]
-    x2d = buf.vn[5]
-    dx2d = buf.vn[6]
-    acc = buf.vn[7]
-    tmp = buf.vn[8]
-    hvec = buf.vn[9]
-    f1 = buf.vn[10]
-    x3m = buf.vn[11]
-    fgu = buf.vn[12]  # f + g u of each joint for the leakage ESO
-    tau_meas = buf.vn[13]  # joint torque from the pressure sensors (EKF input)
-    tau_ext = buf.ve[5]  # J^T F_c (EKF input)
-    pm = buf.pm
-    fm = buf.v3[0]
-    f2 = buf.v3[1]  # true force-sensor fault
-    F_c = buf.v3[8]  # force fed to the controller
-    imp_acc = buf.v3[9]
-    ik_e = buf.v3[10]
-    q_e = buf.ve[0]
-    qd_e = buf.ve[1]
-    f1_e = buf.ve[2]
-    y_e = buf.ve[3]
-    fmodel = buf.v3[2]
-    Xd = buf.v3[3]
-    Fd = buf.v3[4]
-    Xref = buf.v3[5]
-    dXref = buf.v3[6]
-    ddXref = buf.v3[7]
-    x3d_prev = buf.ctrl[0]
-    x3d_dot = buf.ctrl[1]
-    delta_hat = buf.ctrl[2]
-    q_ref = buf.ctrl[3]
-    s1v = buf.ctrl[4]
-    s2v = buf.ctrl[5]
-    n_steps = cfg[C_STEPS]
+    estimator = cfg[C_ESTIMATOR]
+    ms = cfg[C_MODEL_STATE]
+    p_m = inp.p_m
+    wm = buf.wm
+    sig = buf.sig
+    ax = buf.ax
+    scr = buf.scr
+    status = buf.status
+    t_fail = buf.t_fail
+    q_c = scr[SCR_Q_C]
+    qd_c = scr[SCR_QD_C]
     row = row0
-    x3d_val = buf.ve[4]
     for step in range(step0, min(step1, n_steps + 1)):
         first = step == 0
         t = step / steps_per_s if steps_per_s > 0.0 else step * dt
         if step % ctrl_every == 0:
-            # ---- references --------------------------------------------------------
-            fd_on = False
-            if mode == MODE_JOINT:
-                for j in range(n):
-                    x1d[j], x2d[j], dx2d[j] = nb_eval(inp.traj, inp.traj_counts, j, t)
+            fd_on = _references(inp.traj, inp.traj_counts, mode, t, sig, ax)
+            _sense(inp.sense, buf.sense, step // ctrl_every, t, h, fd_on, sig[SIG_Y],
+                   ax[AX_FM], sig[SIG_F1], ax[AX_F2])
+            _actuator_states(p_m, buf.pm, sig[SIG_X3M])
+            if first:
+                _start_estimators(mode, estimator, sig, ax[AX_FM], buf.z, buf.det_st.zj,
+                                  buf.lev, buf.zl, buf.ekf_st.x, buf.zf2, buf.mem[MEM_Q_REF])
+            _levant(buf.lev, sig[SIG_Y], h, st[R_LEVANT_L], inp.levant_lambdas, sig[SIG_QD_M])
+            if ms == MS_TRUE:
+                _oracle_state(buf.x, q_c, qd_c)
             else:
-                for k in range(3):
-                    Xd[k], dXref[k], ddXref[k] = nb_eval(inp.traj, inp.traj_counts, k, t)
-                    Fd[k] = nb_eval(inp.traj, inp.traj_counts, 3 + k, t)[0]
-                    if Fd[k] != 0.0:
-                        fd_on = True
-            # ---- sensors (the only stage that reads the plant) -------------------------
-            _sense(inp, buf, step // ctrl_every, t, h, fd_on, y, fm, f1, f2)
-            for j in range(n):
-                x3m[j] = inp.hyd_m[j, H_A1] * pm[j] - inp.hyd_m[j, H_A2] * pm[n + j]
-            if first:  # estimators start from the first readings and the reference velocity
-                for j in range(n):
-                    v0 = x2d[j] if mode == MODE_JOINT else 0.0
-                    buf.z[j, 0] = y[j]
-                    buf.z[j, 1] = v0
-                    buf.det_st.zj[j, 0] = y[j]
-                    buf.det_st.zj[j, 1] = v0
-                    buf.lev[j, 0] = y[j]
-                    buf.lev[j, 1] = v0
-                    if buf.lev.shape[1] > 2 and mode == MODE_JOINT:
-                        buf.lev[j, 2] = dx2d[j]
-                    buf.zl[j, 0] = x3m[j]
-                    buf.ekf_st.x[j] = y[j]
-                    buf.ekf_st.x[n + j] = v0
-                    buf.ekf_st.x[2 * n + j] = 0.0
-                    q_ref[j] = y[j]  # IK starts from the encoder readings
-                for k in range(3):
-                    buf.zf2[k] = 0.0 if cfg[C_ESTIMATOR] == EST_PASS else fm[k]
-            for j in range(n):
-                nb_levant_step(buf.lev[j], y[j], h, st[R_LEVANT_L], inp.levant_lambdas)
-                qd_m[j] = buf.lev[j, 1]
-            # ---- robust ESO (13)/(38) ---------------------------------------------
-            # its encoder part needs the model acceleration; skipped when another estimator
-            # feeds the loop (its force part below serves every estimator)
-            paper = cfg[C_ESTIMATOR] == EST_PAPER
-            ms = cfg[C_MODEL_STATE]
-            for j in range(n):
-                if ms == 0:
-                    _oracle_state(buf, j, q_c, qd_c)
-                elif ms == 1:
-                    q_c[j] = y[j]
-                    qd_c[j] = qd_m[j]
-                else:
-                    q_c[j] = buf.z[j, 0]
-                    qd_c[j] = buf.z[j, 1]
-            if paper and not _model_acceleration(inp, buf, q_c, qd_c, x3m, fm, acc):
-                buf.status[0] = ST_MASS
-                buf.status[1] = step
-                buf.t_fail[0] = t
+                _model_state(ms, sig[SIG_Y], sig[SIG_QD_M], buf.z, q_c, qd_c)
+            code = _estimate(inp, p_m, wm, estimator, sig, ax, scr, buf.scr3, buf.z,
+                             buf.zf2, buf.det_st, buf.ekf_st, buf.wk_ekf)
+            if code != ST_OK:
+                _fail(status, t_fail, code, step, t)
                 break
-            if not paper:
-                for j in range(n):
-                    acc[j] = 0.0  # the unused encoder part of (13) just holds
-            ours = cfg[C_ESTIMATOR] == EST_JUMP_HOLD
-            ekf = cfg[C_ESTIMATOR] == EST_EKF
-            # model force K_e pen(fk(q_hat)) n at the selected estimator's angle estimate
-            for j in range(n):
-                if ours:
-                    q_e[j] = buf.det_st.zj[j, 0]
-                elif ekf:
-                    q_e[j] = buf.ekf_st.x[j]
-                else:
-                    q_e[j] = buf.z[j, 0]
-            _model_force(inp, buf, q_e, fmodel)
-            if cfg[C_ESTIMATOR] != EST_PASS:
-                nb_eso_step(inp.eso, buf.z, buf.zf2, y, acc, fm, fmodel)
-            # ---- the project's jump-hold observer (estimation/detector.py) ---------
-            if ours:
-                for j in range(n):
-                    q_c[j] = y[j] - buf.det_st.fhat[j]
-                    qd_c[j] = buf.det_st.zj[j, 1]
-                if not _model_acceleration(inp, buf, q_c, qd_c, x3m, fm, acc):
-                    buf.status[0] = ST_MASS
-                    buf.status[1] = step
-                    buf.t_fail[0] = t
-                    break
-                nb_jump_hold_step(inp.det, buf.det_st, y, acc)
-            # ---- the project's gravity-referenced EKF (estimation/ekf.py) ----------
-            if ekf:
-                for j in range(n):
-                    q_c[j] = buf.ekf_st.x[j]
-                nb_kinematics(inp.arm_m, q_c, buf.wk_m)
-                nb_jacobian(inp.arm_m, buf.wk_m, buf.J)
-                for j in range(n):
-                    _, dxdq = nb_geometry(inp.hyd_m, j, q_c[j])
-                    tau_meas[j] = dxdq * x3m[j]
-                    v = 0.0
-                    for k in range(3):
-                        v += buf.J[k, j] * (fm[k] - buf.zf2[k])
-                    tau_ext[j] = v
-                if not nb_ekf_step(inp.ekf, buf.ekf_st, inp.arm_m, buf.wk_ekf, y, tau_meas,
-                                   tau_ext):
-                    buf.status[0] = ST_MASS
-                    buf.status[1] = step
-                    buf.t_fail[0] = t
-                    break
-            # selected estimates: q_est, qd_est, fault_est, y_hat
-            passthrough = cfg[C_ESTIMATOR] == EST_PASS
-            for j in range(n):
-                if passthrough:
-                    q_e[j] = y[j]
-                    qd_e[j] = qd_m[j]
-                    f1_e[j] = 0.0
-                    y_e[j] = y[j]
-                elif ekf:
-                    q_e[j] = buf.ekf_st.x[j]
-                    qd_e[j] = buf.ekf_st.x[n + j]
-                    f1_e[j] = buf.ekf_st.x[2 * n + j]
-                    y_e[j] = q_e[j] + f1_e[j]
-                elif ours:
-                    q_e[j] = buf.det_st.zj[j, 0]
-                    qd_e[j] = buf.det_st.zj[j, 1]
-                    f1_e[j] = buf.det_st.fhat[j]
-                    y_e[j] = q_e[j] + f1_e[j]
-                else:
-                    q_e[j] = buf.z[j, 0]
-                    qd_e[j] = buf.z[j, 1]
-                    f1_e[j] = buf.z[j, 2]
-                    c = inp.eso.c[j]
-                    y_e[j] = (buf.z[j, 0] + buf.z[j, 2] + c * y[j]) / (1.0 + c)
-            nb_detector_step(inp.det, buf.det_st, f1_e, buf.zf2)
-            # ---- reconfiguration -----------------------------------------------------
-            for j in range(n):
-                q_c[j] = q_e[j] if cfg[C_RQ] else y[j]
-                qd_c[j] = qd_e[j] if cfg[C_RQD] else qd_m[j]
-            for k in range(3):
-                F_c[k] = fm[k] - buf.zf2[k] if (cfg[C_RF] and not passthrough) else fm[k]
-            # ---- outer loop: PB-IC and IK ---------------------------------------------
+            _select(inp, estimator, sig, buf.z, buf.zf2, buf.det_st, buf.ekf_st)
+            _reconfigure(cfg, estimator, sig, ax, buf.zf2, q_c, qd_c)
             if mode == MODE_TASK:
-                nb_impedance_step(inp.imp, buf.imp_st, F_c, Fd, h, imp_acc)
-                for k in range(3):
-                    Xref[k] = Xd[k] + buf.imp_st[k]
-                    dXref[k] += buf.imp_st[3 + k]
-                    ddXref[k] += imp_acc[k]
-                res = nb_ik_step(inp.arm_m, buf.wk_ik, Xref, dXref, ddXref, q_ref, x2d, dx2d,
-                                 st[R_IK_MU], cfg[C_IK_ITERS], st[R_IK_TOL], buf.J, buf.C,
-                                 buf.L, tmp, acc, ik_e)
-                if not res < 1e3 * st[R_IK_TOL] + 1e-6:
-                    buf.status[0] = ST_IK
-                    buf.status[1] = step
-                    buf.t_fail[0] = t
+                code = _outer_loop(inp, buf, h)
+                if code != ST_OK:
+                    _fail(status, t_fail, code, step, t)
                     break
-                for j in range(n):
-                    x1d[j] = q_ref[j]
-            # ---- FBSMC (27)-(31) -------------------------------------------------------
-            wk = buf.wk_m
-            for j in range(n):
-                e1 = q_c[j] - x1d[j]
-                e2 = qd_c[j] - x2d[j]
-                lam = inp.fb[j, 0]
-                s1v[j] = e2 + lam * e1
-                acc[j] = dx2d[j] - lam * e2  # x2s'
-                tmp[j] = x2d[j] - lam * e1  # x2s
-            nb_kinematics(inp.arm_m, q_c, wk)
-            nb_jacobian(inp.arm_m, wk, buf.J)
-            nb_passivity_torque(inp.arm_m, wk, qd_c, tmp, acc, hvec)  # M x2s' + C x2s + G
-            for j in range(n):
-                tau_d = hvec[j] + delta_hat[j] - inp.fb[j, 1] * s1v[j] \
-                    - inp.fb[j, 2] * np.tanh(s1v[j] / st[R_DELTA])
-                for k in range(3):
-                    tau_d -= buf.J[k, j] * F_c[k]
-                _, dxdq = nb_geometry(inp.hyd_m, j, q_c[j])
-                x3d = tau_d / dxdq
-                if first:
-                    x3d_prev[j] = x3d
-                if cfg[C_X3D] == 0:
-                    raw = (x3d - x3d_prev[j]) / h
-                    tau_f = st[R_X3D_TAU]
-                    if tau_f > 0.0:
-                        x3d_dot[j] += (raw - x3d_dot[j]) * h / (tau_f + h)
-                    else:
-                        x3d_dot[j] = raw
-                else:
-                    x3d_dot[j] = 0.0
-                x3d_prev[j] = x3d
-                x3d_val[j] = x3d
-                s2v[j] = x3m[j] - x3d
-                p1 = pm[j]  # the valve terms (31) use the pressure sensors
-                p2 = pm[n + j]
-                f_j, _, _, _ = nb_x3_terms(inp.hyd_m, j, q_c[j], qd_c[j], p1, p2, 1.0)
-                num = -f_j + buf.zl[j, 1] + x3d_dot[j] - inp.fb[j, 3] * s2v[j] \
-                    - inp.fb[j, 4] * nb_sign(s2v[j]) - dxdq * s1v[j]
-                _, g_j, _, _ = nb_x3_terms(inp.hyd_m, j, q_c[j], qd_c[j], p1, p2, num)
-                buf.u[j] = saturate(num / g_j if g_j > 0.0 else 0.0, inp.hyd_m[j, H_UMAX])
-                delta_hat[j] += -st[R_GAMMA_DELTA] * s1v[j] * h
-                # leakage ESO predicts over the coming step with the input just chosen
-                fgu[j] = f_j + nb_valve_x3_rate(inp.hyd_m, j, q_c[j], buf.u[j], p1, p2)
-            nb_leakage_step(inp.eso, buf.zl, x3m, fgu)
-        # ---- save (state at t, controller signals of the last control step) -----------
+            _inner_controller(p_m, wm, inp.fb, cfg, st, h, first, sig, ax, buf.mem, scr,
+                              buf.pm, buf.zl, buf.u)
+            nb_leakage_step(inp.eso, buf.zl, sig[SIG_X3M], scr[SCR_FGU])
         if step % save_every == 0 and row < buf.out.shape[0]:
-            _save_row(inp, buf, row, mode, y, f1, f2, fm, x1d, x3m, fmodel, Fd, Xd, Xref)
+            _save_row(inp, buf, row, mode)
             row += 1
         if step == n_steps:
             break
-        # ---- plant step and physical-bounds check ------------------------------------------
-        nb_rk4_step(inp.arm, inp.hyd, inp.env, buf.pw, buf.x, buf.u, dt)
-        _check_state(inp, buf, step, dt)
-        if buf.status[0] != ST_OK:
+        _plant_step(inp.p, buf.wp, buf.x, buf.u, dt)
+        _check_state(inp.p, buf.wp, buf.x, status, t_fail, step, dt)
+        if status[STATUS_CODE] != ST_OK:
             break
     return row
+
+
+def run_kernel(inp, buf, step0, step1, row0, loop=None):
+    """Run `loop` (a compiled ``run_loop``: a generated kernel's, or by default this
+    module's generic-engine one) over plant steps ``step0 <= step < step1``; returns rows
+    saved. The runner calls this, with ``loop = setup.loop``."""
+    return (run_loop if loop is None else loop)(inp, buf, step0, step1, row0)

@@ -3,8 +3,10 @@
     ds = simulate(scenario, *, dt=None, t_end=None, variant=None)
 
 `scenario` is a `Scenario`, a bundled name or a TOML path. The Dataset has dims
-``(variant, time, joint | axis)``, every signal of `signals.SIGNALS` with units, and the
-run status per variant in ``ds.attrs["status"]`` (JSON). A run that diverges stops where
+``(variant, time, joint | axis)``, every signal of `signals.SIGNALS` with units, the run
+status per variant as variables ``status`` (`hydroftc.engine.status.Status` code),
+``message`` and ``t_fail`` (s, NaN when completed) over ``variant``, and the same in
+``ds.attrs["status"]`` (JSON, read by the metrics and the report). A run that diverges stops where
 it diverged; its remaining samples are NaN and its status says when and which state.
 ``ds.attrs["variant_oracle"]`` (JSON ``{variant: bool}``, `scenario.is_oracle`) says which
 variants read a plant-true quantity.
@@ -30,16 +32,19 @@ from ..control.trajectories import (
     sinusoid,
     stack_channels,
 )
+from ..engine import codegen
+from ..engine.layout import make_work, pack_params
+from ..engine.status import Status
 from ..estimation.detector import JumpHoldGains, make_detector
 from ..estimation.ekf import EkfGains, make_ekf, reset
 from ..estimation.eso import MODEL_STATES, EsoGains, LeakageGains, discretise_eso
 from ..estimation.levant import levant_gains
 from ..faults import fault_row, noise_keys, pressure_channel
-from ..model.arm import joint_damping, make_arm_work
+from ..model.arm import make_arm_work
 from ..model.environment import Wall
 from ..model.hydraulics import actuator_table
 from ..model.library import RobotModel, get_model
-from ..model.plant import make_plant_work, state_slices
+from ..model.plant import state_slices
 from ..scenario import (
     Scenario,
     ScenarioError,
@@ -54,8 +59,7 @@ from . import signals as S
 __all__ = ["SimulationSetup", "build_setup", "initial_pose", "initial_state", "reference_channels", "run_variant", "simulate", "to_dataset"]
 
 AXES = ("x", "y", "z")
-STATUS_TEXT = {K.ST_OK: "ok", K.ST_NONFINITE: "diverged", K.ST_BOUNDS: "diverged",
-               K.ST_IK: "diverged", K.ST_MASS: "diverged"}
+KERNELS = ("generated", "generic")
 
 
 def reference_channels(sc: Scenario, n: int) -> list[np.ndarray]:
@@ -190,10 +194,16 @@ class SimulationSetup:
     inputs: dict  # variant name -> KernelInput
     width: int
     ekf_gains: EkfGains
+    loop: Callable | None = None  # the compiled run_loop (a generated kernel's, or generic)
 
 
 def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = None,
-                variant: str | None = None) -> SimulationSetup:
+                variant: str | None = None, kernel: str = "generated") -> SimulationSetup:
+    """Everything a run needs. kernel: "generated" (the closed loop over the straight-line
+    physics of the arm's structure, `hydroftc.engine.codegen.generated_kernel`) or
+    "generic" (the same stages over the generic engine physics, for any arm)."""
+    if kernel not in KERNELS:
+        raise ValueError(f"kernel: {kernel!r} is not one of {KERNELS}")
     sc = with_time(sc, dt=dt, t_end=t_end)
     if variant is not None and variant not in sc.variants:
         raise ScenarioError(f"variant: {variant!r} is not one of {sorted(sc.variants)}")
@@ -244,6 +254,9 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
                             np.full(2 * n, nz.pressure_Pa), np.full(3, nz.force_N)])
     inv_dt = 1.0 / t.dt
     steps_per_s = float(round(inv_dt)) if abs(inv_dt - round(inv_dt)) < 1e-9 * inv_dt else 0.0
+    p_plant = pack_params(plant.arm, actuator_table(list(plant.actuators)), wall_plant)
+    p_model = pack_params(model.arm, actuator_table(list(model.actuators)), wall_model)
+    faults = _fault_table(sc, n)
     inputs = {}
     names = [variant] if variant is not None else list(sc.variants)
     for name in names:
@@ -270,13 +283,13 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
         st[K.R_LEVANT_L] = ob.levant_lipschitz
         st[K.R_STEPS_PER_S] = steps_per_s
         inputs[name] = K.KernelInput(
-            plant.arm.data, actuator_table(list(plant.actuators)), wall_plant,
-            model.arm.data, actuator_table(list(model.actuators)), wall_model,
-            traj, counts, _fault_table(sc, n), eso_d, fb.array(), imp,
+            p_plant, p_model, model.arm.data, traj, counts, eso_d, fb.array(), imp,
             levant_gains(ob.levant_order), det_params, ekf_params, cfg, st, off,
-            joint_damping(model.arm.data), keys, sigma)
+            K.SenseInput(p_plant, faults, keys, sigma))
     n_save = n_steps // t.save_every + 1
-    return SimulationSetup(sc, plant, model, n_steps, n_save, x0, inputs, width, ekf_gains)
+    mod = codegen.generated_kernel(p_plant, p_model) if kernel == "generated" else K
+    return SimulationSetup(sc, plant, model, n_steps, n_save, x0, inputs, width, ekf_gains,
+                           mod.run_loop)
 
 
 def _buffers(setup: SimulationSetup, inp) -> K.KernelBuffers:
@@ -291,15 +304,19 @@ def _buffers(setup: SimulationSetup, inp) -> K.KernelBuffers:
     reset(ekf_state, np.zeros(n), np.zeros(n), np.deg2rad(sc.ekf.fault_prior_deg) ** 2)
     order = inp.levant_lambdas.shape[0] - 1
     z = np.zeros
+    x = setup.x0.copy()
+    wp = make_work(inp.p)
+    pm = z(2 * n)
+    sense = K.SenseBuffers(x=x, wp=wp, fault_state=z(inp.sense.faults.shape[0]), pm=pm,
+                           fp=z(2 * n))
     return K.KernelBuffers(
-        pw=make_plant_work(setup.plant.arm.data, n), wk_m=make_arm_work(N, n),
-        wk_ik=make_arm_work(N, n), x=setup.x0.copy(), u=z(n), z=z((n, 3)), zf2=z(3),
+        x=x, wp=wp, wm=make_work(inp.p_m), u=z(n), pm=pm, z=z((n, 3)), zf2=z(3),
         zl=z((n, 2)), lev=z((n, order + 1)), imp_st=z(9), det_st=det_state,
-        ekf_st=ekf_state, wk_ekf=make_arm_work(N, n),
-        fault_state=z(inp.faults.shape[0]), pm=z(2 * n), fp=z(2 * n), M=z((n, n)), C=z((n, n)), L=z((n, n)),
-        J=z((3, n)), vn=z((14, n)), ve=z((6, n)), v3=z((12, 3)),
-        ctrl=z((6, n)), out=np.full((setup.n_save, setup.width), np.nan),
-        status=np.zeros(3, dtype=np.int64), t_fail=z(1))
+        ekf_st=ekf_state, wk_ik=make_arm_work(N, n), wk_ekf=make_arm_work(N, n),
+        ik_J=z((3, n)), ik_A=z((n, n)), ik_L=z((n, n)), mem=z((K.N_MEM, n)),
+        sig=z((K.N_SIG, n)), ax=z((K.N_AX, 3)), scr=z((K.N_SCR, n)), scr3=z((K.N_SCR3, 3)),
+        out=np.full((setup.n_save, setup.width), np.nan),
+        status=np.zeros(3, dtype=np.int64), t_fail=z(1), sense=sense)
 
 
 def _state_name(setup: SimulationSetup, index: int) -> str:
@@ -320,7 +337,8 @@ def run_variant(setup: SimulationSetup, name: str,
     """
     inp = setup.inputs[name]
     buf = _buffers(setup, inp)
-    K.run_kernel(inp, buf, 0, 0, 0)  # compile (or load the cache) outside the timing
+    loop = setup.loop
+    K.run_kernel(inp, buf, 0, 0, 0, loop)  # compile (or load the cache) outside the timing
     chunk = max(1, setup.n_steps // 50)
     chunk = (chunk // inp.config[K.C_SAVE_EVERY] + 1) * inp.config[K.C_SAVE_EVERY] \
         * inp.config[K.C_CTRL_EVERY]
@@ -330,32 +348,30 @@ def run_variant(setup: SimulationSetup, name: str,
     try:
         while step <= setup.n_steps:
             t0 = _time.perf_counter()
-            row = K.run_kernel(inp, buf, step, step + chunk, row)
+            row = K.run_kernel(inp, buf, step, step + chunk, row, loop)
             wall += _time.perf_counter() - t0
             step += chunk
             if progress is not None:
                 progress(min(1.0, step / max(setup.n_steps, 1)))
-            if buf.status[0] != K.ST_OK:
+            if buf.status[K.STATUS_CODE] != K.ST_OK:
                 break
     except KeyboardInterrupt:
         t_int = max(row - 1, 0) * float(inp.settings[K.R_DT]) * int(inp.config[K.C_SAVE_EVERY])
-        return {"out": buf.out[:max(row, 1)], "rows": row, "status": "interrupted",
-                "message": f"interrupted at t = {t_int:.6g} s", "time": t_int,
+        st = Status.INTERRUPTED
+        return {"out": buf.out[:max(row, 1)], "rows": row, "status": st.label, "code": st,
+                "message": f"{st.message} at t = {t_int:.6g} s", "time": t_int,
                 "wall_time_s": wall}
-    code = int(buf.status[0])
-    if code == K.ST_OK:
-        message = "completed"
+    st = Status(int(buf.status[K.STATUS_CODE]))
+    if st is Status.OK:
+        message = st.message
         t_fail = None
     else:
         t_fail = float(buf.t_fail[0])
-        what = {K.ST_NONFINITE: "non-finite state", K.ST_BOUNDS: "physical bounds left",
-                K.ST_IK: "inverse kinematics failed (target out of reach)",
-                K.ST_MASS: "mass matrix not positive definite"}[code]
-        state = _state_name(setup, int(buf.status[2])) if code in (
-            K.ST_NONFINITE, K.ST_BOUNDS) else ""
-        message = f"{what} at t = {t_fail:.6g} s" + (f" ({state})" if state else "") + \
+        state = _state_name(setup, int(buf.status[K.STATUS_INDEX])) if st in (
+            Status.NONFINITE, Status.BOUNDS) else ""
+        message = f"{st.message} at t = {t_fail:.6g} s" + (f" ({state})" if state else "") + \
             f"; state = {np.array2string(buf.x, precision=4)}"
-    return {"out": buf.out[:max(row, 1)], "rows": row, "status": STATUS_TEXT[code],
+    return {"out": buf.out[:max(row, 1)], "rows": row, "status": st.label, "code": st,
             "message": message, "time": t_fail, "wall_time_s": wall}
 
 
@@ -376,6 +392,17 @@ def to_dataset(setup: SimulationSetup, results: dict) -> xr.Dataset:
                                        "scalar": ()}[kind])
         values = arr if kind != "scalar" else arr[..., 0]
         data[sig] = xr.Variable(dims, values, {"units": units, "long_name": long_name})
+    codes = [int(results[k].get("code", Status.OK)) for k in names]
+    data["status"] = xr.Variable(("variant",), np.array(codes, dtype=np.int64), {
+        "long_name": "run status (hydroftc.engine.status.Status)",
+        "flag_values": np.array([int(s) for s in Status], dtype=np.int64),
+        "flag_meanings": " ".join(s.name.lower() for s in Status)})
+    data["message"] = xr.Variable(("variant",), np.array([results[k]["message"] for k in names],
+                                                         dtype=str), {"long_name": "run status message"})
+    data["t_fail"] = xr.Variable(("variant",), np.array(
+        [np.nan if results[k]["time"] is None or codes[i] == Status.OK else results[k]["time"]
+         for i, k in enumerate(names)], dtype=float),
+        {"units": "s", "long_name": "time the run stopped (NaN: completed)"})
     sc = setup.scenario
     ds = xr.Dataset(data, coords={"variant": names, "time": ("time", t, {"units": "s"}),
                                   "joint": list(setup.model.joint_names), "axis": list(AXES)})
