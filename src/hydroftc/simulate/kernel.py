@@ -1,13 +1,15 @@
 """The closed loop of Fig. 2 in one numba-compiled loop with no allocation per step.
 
 `run_loop` is a short loop over named stages. Per control step (every ``ctrl_every`` plant
-steps): `_references`, `_sense` (sensors (9) with faults and noise), `_start_estimators`
-(first sample only), `_estimate` (Levant differentiator (Remark 1), observers (13)/(38),
-the jump-hold observer, the EKF), `_select` (the estimator that feeds the loop, detector
-flags), `_reconfigure` (the switch of Fig. 2), `_outer_loop` (PB-IC (2)-(3) and inverse
-kinematics, task mode), `_inner_controller` (FBSMC (27)-(31) and the leakage ESO). Per plant
-step: `_save_row` (decimated), `_plant_step` (RK4 of the plant with the valve input held),
-`_check_state` (physical bounds).
+steps): `_references`; `_sense` (sensors (9) with faults and noise); `_actuator_states`;
+`_start_estimators` (first sample only); estimate: `_levant` (Levant differentiator,
+Remark 1), the model state of (13) (`_oracle_state` or `_model_state`), `_eso_model` and
+`_model_force_at_estimate` for the robust ESO (13)/(38) (`nb_eso_step`), `_jump_hold` or
+`_ekf`; `_select` (the estimator that feeds the loop) and the detector flags;
+`_reconfigure` (the switch of Fig. 2); `_outer_loop` (PB-IC (2)-(3) and inverse
+kinematics, task mode); `_inner_controller` (FBSMC (27)-(31)) and the leakage ESO. Per
+plant step: `_save_row` (decimated), `_plant_step` (RK4 of the plant with the valve input
+held), `_check_state` (physical bounds).
 
 Physics. The plant and the nominal model are evaluated by the engine (`hydroftc.engine`) on
 flat arrays: ``inp.p`` / ``buf.wp`` (plant parameters and work) and ``inp.p_m`` /
@@ -341,72 +343,85 @@ def _model_force(p_m, wm, q, out):
 
 
 @jit
-def _estimate(inp, p_m, wm, estimator, sig, ax, scr, scr3, z, zf2, det_st, ekf_st, wk_ekf):
-    """Observers of one control step (after the model state of (13) is in scr's Q_C, QD_C).
-
-    The robust ESO (13)/(38) (its encoder part needs the model acceleration and is held
-    when another estimator feeds the loop; its force part serves every estimator), the
-    jump-hold observer (estimation/detector.py), the gravity-referenced EKF
-    (estimation/ekf.py). Returns a `Status` code (MASS when M is not positive definite).
-    """
-    n = z.shape[0]
-    y = sig[SIG_Y]
-    x3m = sig[SIG_X3M]
-    fm = ax[AX_FM]
-    q_c = scr[SCR_Q_C]
-    qd_c = scr[SCR_QD_C]
+def _eso_model(estimator, p_m, wm, sig, ax, scr, scr3, zf2):
+    """Model acceleration of the robust ESO (13)/(38) at the model state in scr's Q_C,
+    QD_C (scr's ACC); zero when another estimator feeds the loop (the unused encoder part
+    of (13) then just holds). Returns a `Status` code (MASS: M not positive definite)."""
     acc = scr[SCR_ACC]
-    q_e = sig[SIG_Q_E]
-    f_net = scr3[SCR3_F_NET]
     if estimator == EST_PAPER:
-        if not _model_accel(p_m, wm, q_c, qd_c, x3m, fm, zf2, f_net, acc):
+        if not _model_accel(p_m, wm, scr[SCR_Q_C], scr[SCR_QD_C], sig[SIG_X3M], ax[AX_FM],
+                            zf2, scr3[SCR3_F_NET], acc):
             return ST_MASS
     else:
-        for j in range(n):
-            acc[j] = 0.0  # the unused encoder part of (13) just holds
-    # model force K_e pen(fk(q_hat)) n at the selected estimator's angle estimate
-    for j in range(n):
-        if estimator == EST_JUMP_HOLD:
-            q_e[j] = det_st.zj[j, 0]
-        elif estimator == EST_EKF:
-            q_e[j] = ekf_st.x[j]
-        else:
-            q_e[j] = z[j, 0]
-    fmodel = ax[AX_FMODEL]
-    _model_force(p_m, wm, q_e, fmodel)
-    if estimator != EST_PASS:
-        nb_eso_step(inp.eso, z, zf2, y, acc, fm, fmodel)
-    if estimator == EST_JUMP_HOLD:
-        for j in range(n):
-            q_c[j] = y[j] - det_st.fhat[j]
-            qd_c[j] = det_st.zj[j, 1]
-        if not _model_accel(p_m, wm, q_c, qd_c, x3m, fm, zf2, f_net, acc):
-            return ST_MASS
-        nb_jump_hold_step(inp.det, det_st, y, acc)
-    if estimator == EST_EKF:
-        tau_meas = scr[SCR_TAU_MEAS]
-        tau_ext = scr[SCR_TAU_EXT]
-        for j in range(n):
-            q_c[j] = ekf_st.x[j]
-        kinematics(p_m, wm, q_c)
-        jacobian(p_m, wm)
-        oj = int(p_m[W_J])
-        for j in range(n):
-            _, dxdq = geometry(p_m, j, q_c[j])
-            tau_meas[j] = dxdq * x3m[j]
-            v = 0.0
-            for k in range(3):
-                v += wm[oj + k * n + j] * (fm[k] - zf2[k])
-            tau_ext[j] = v
-        if not nb_ekf_step(inp.ekf, ekf_st, inp.arm_m, wk_ekf, y, tau_meas, tau_ext):
-            return ST_MASS
+        for j in range(acc.shape[0]):
+            acc[j] = 0.0
     return ST_OK
 
 
 @jit
-def _select(inp, estimator, sig, z, zf2, det_st, ekf_st):
+def _model_force_at_estimate(estimator, p_m, wm, z, zj, ekf_x, q_e, fmodel):
+    """Model wall force ``K_e pen(fk(q_hat)) n`` at the selected estimator's angle
+    estimate q_e (n,) rad (written), into fmodel (3,) N: the force part of (38)."""
+    for j in range(q_e.shape[0]):
+        if estimator == EST_JUMP_HOLD:
+            q_e[j] = zj[j, 0]
+        elif estimator == EST_EKF:
+            q_e[j] = ekf_x[j]
+        else:
+            q_e[j] = z[j, 0]
+    _model_force(p_m, wm, q_e, fmodel)
+
+
+@jit
+def _jump_hold(det, det_st, p_m, wm, sig, ax, scr, scr3, zf2):
+    """The project's jump-hold observer (estimation/detector.py): model acceleration at
+    (y - f_hat, qd_hat), then one observer step. Returns a `Status` code."""
+    y = sig[SIG_Y]
+    q_c = scr[SCR_Q_C]
+    qd_c = scr[SCR_QD_C]
+    for j in range(y.shape[0]):
+        q_c[j] = y[j] - det_st.fhat[j]
+        qd_c[j] = det_st.zj[j, 1]
+    acc = scr[SCR_ACC]
+    if not _model_accel(p_m, wm, q_c, qd_c, sig[SIG_X3M], ax[AX_FM], zf2, scr3[SCR3_F_NET],
+                        acc):
+        return ST_MASS
+    nb_jump_hold_step(det, det_st, y, acc)
+    return ST_OK
+
+
+@jit
+def _ekf(ekf, ekf_st, arm_m, wk_ekf, p_m, wm, sig, ax, scr, zf2):
+    """The project's gravity-referenced EKF (estimation/ekf.py), with the joint torques
+    ``J_a x3`` of the pressure sensors and ``J^T (f_m - xf2_hat)`` at its angle estimate.
+    Returns a `Status` code."""
+    n = sig.shape[1]
+    q_c = scr[SCR_Q_C]
+    tau_meas = scr[SCR_TAU_MEAS]
+    tau_ext = scr[SCR_TAU_EXT]
+    x3m = sig[SIG_X3M]
+    fm = ax[AX_FM]
+    for j in range(n):
+        q_c[j] = ekf_st.x[j]
+    kinematics(p_m, wm, q_c)
+    jacobian(p_m, wm)
+    oj = int(p_m[W_J])
+    for j in range(n):
+        _, dxdq = geometry(p_m, j, q_c[j])
+        tau_meas[j] = dxdq * x3m[j]
+        v = 0.0
+        for k in range(3):
+            v += wm[oj + k * n + j] * (fm[k] - zf2[k])
+        tau_ext[j] = v
+    if not nb_ekf_step(ekf, ekf_st, arm_m, wk_ekf, sig[SIG_Y], tau_meas, tau_ext):
+        return ST_MASS
+    return ST_OK
+
+
+@jit
+def _select(eso_c, estimator, sig, z, zj, fhat, ekf_x):
     """The estimates that feed the loop: q_hat, qd_hat, fault_hat, y_hat (rows of sig) of
-    the selected estimator; then the detector flags."""
+    the selected estimator (eso_c: (n,) output weights c of the ESO's y_hat)."""
     n = z.shape[0]
     y = sig[SIG_Y]
     for j in range(n):
@@ -416,22 +431,21 @@ def _select(inp, estimator, sig, z, zf2, det_st, ekf_st):
             sig[SIG_F1_E, j] = 0.0
             sig[SIG_Y_E, j] = y[j]
         elif estimator == EST_EKF:
-            sig[SIG_Q_E, j] = ekf_st.x[j]
-            sig[SIG_QD_E, j] = ekf_st.x[n + j]
-            sig[SIG_F1_E, j] = ekf_st.x[2 * n + j]
+            sig[SIG_Q_E, j] = ekf_x[j]
+            sig[SIG_QD_E, j] = ekf_x[n + j]
+            sig[SIG_F1_E, j] = ekf_x[2 * n + j]
             sig[SIG_Y_E, j] = sig[SIG_Q_E, j] + sig[SIG_F1_E, j]
         elif estimator == EST_JUMP_HOLD:
-            sig[SIG_Q_E, j] = det_st.zj[j, 0]
-            sig[SIG_QD_E, j] = det_st.zj[j, 1]
-            sig[SIG_F1_E, j] = det_st.fhat[j]
+            sig[SIG_Q_E, j] = zj[j, 0]
+            sig[SIG_QD_E, j] = zj[j, 1]
+            sig[SIG_F1_E, j] = fhat[j]
             sig[SIG_Y_E, j] = sig[SIG_Q_E, j] + sig[SIG_F1_E, j]
         else:
             sig[SIG_Q_E, j] = z[j, 0]
             sig[SIG_QD_E, j] = z[j, 1]
             sig[SIG_F1_E, j] = z[j, 2]
-            c = inp.eso.c[j]
+            c = eso_c[j]
             sig[SIG_Y_E, j] = (z[j, 0] + z[j, 2] + c * y[j]) / (1.0 + c)
-    nb_detector_step(inp.det, det_st, sig[SIG_F1_E], zf2)
 
 
 @jit
@@ -446,23 +460,21 @@ def _reconfigure(cfg, estimator, sig, ax, zf2, q_c, qd_c):
 
 
 @jit
-def _outer_loop(inp, buf, h):
+def _outer_loop(imp, imp_st, arm_m, wk_ik, cfg, st, h, sig, ax, mem, scr, scr3, ik_J, ik_A,
+                ik_L):
     """Task mode: PB-IC (2)-(3) shapes the reference X_ref, IK gives x1d, x2d, x2d' (rows
     of sig). Returns a `Status` code (IK when the target is out of reach)."""
-    ax = buf.ax
-    sig = buf.sig
-    st = inp.settings
-    imp_acc = buf.scr3[SCR3_IMP_ACC]
-    nb_impedance_step(inp.imp, buf.imp_st, ax[AX_FC], ax[AX_FD], h, imp_acc)
+    imp_acc = scr3[SCR3_IMP_ACC]
+    nb_impedance_step(imp, imp_st, ax[AX_FC], ax[AX_FD], h, imp_acc)
     for k in range(3):
-        ax[AX_XREF, k] = ax[AX_XD, k] + buf.imp_st[k]
-        ax[AX_DXREF, k] += buf.imp_st[3 + k]
+        ax[AX_XREF, k] = ax[AX_XD, k] + imp_st[k]
+        ax[AX_DXREF, k] += imp_st[3 + k]
         ax[AX_DDXREF, k] += imp_acc[k]
-    q_ref = buf.mem[MEM_Q_REF]
-    res = nb_ik_step(inp.arm_m, buf.wk_ik, ax[AX_XREF], ax[AX_DXREF], ax[AX_DDXREF], q_ref,
-                     sig[SIG_X2D], sig[SIG_DX2D], st[R_IK_MU], inp.config[C_IK_ITERS],
-                     st[R_IK_TOL], buf.ik_J, buf.ik_A, buf.ik_L, buf.scr[SCR_TMP],
-                     buf.scr[SCR_ACC], buf.scr3[SCR3_IK_E])
+    q_ref = mem[MEM_Q_REF]
+    res = nb_ik_step(arm_m, wk_ik, ax[AX_XREF], ax[AX_DXREF], ax[AX_DDXREF], q_ref,
+                     sig[SIG_X2D], sig[SIG_DX2D], st[R_IK_MU], cfg[C_IK_ITERS],
+                     st[R_IK_TOL], ik_J, ik_A, ik_L, scr[SCR_TMP], scr[SCR_ACC],
+                     scr3[SCR3_IK_E])
     if not res < 1e3 * st[R_IK_TOL] + 1e-6:
         return ST_IK
     for j in range(q_ref.shape[0]):
@@ -629,7 +641,10 @@ def run_loop(inp, buf, step0, step1, row0):
     """Run plant steps ``step0 <= step < step1`` of ``config[C_STEPS]``; returns rows saved.
 
     All loop state lives in `buf` (and noise depends on the step index only), so a run can
-    be split into chunks (progress reporting) without changing a single sample.
+    be split into chunks (progress reporting) without changing a single sample. The fields
+    of `inp` and `buf` are read once here and the stages get arrays (or the small tuples
+    of the estimators): passing a named tuple to a compiled call costs a reference-count
+    pair per array in it.
     """
     cfg = inp.config
     st = inp.settings
@@ -642,13 +657,50 @@ def run_loop(inp, buf, step0, step1, row0):
     mode = cfg[C_MODE]
     estimator = cfg[C_ESTIMATOR]
     ms = cfg[C_MODEL_STATE]
+    # parameters of the nominal model, the estimators and the controllers
     p_m = inp.p_m
-    wm = buf.wm
+    arm_m = inp.arm_m
+    traj = inp.traj
+    traj_counts = inp.traj_counts
+    eso = inp.eso
+    eso_c = eso.c
+    det = inp.det
+    ekf = inp.ekf
+    fb = inp.fb
+    imp = inp.imp
+    lambdas = inp.levant_lambdas
+    # loop state
+    u = buf.u
+    z = buf.z
+    zf2 = buf.zf2
+    zl = buf.zl
+    lev = buf.lev
+    imp_st = buf.imp_st
+    det_st = buf.det_st
+    zj = det_st.zj
+    fhat = det_st.fhat
+    ekf_st = buf.ekf_st
+    ekf_x = ekf_st.x
+    mem = buf.mem
+    # signals of the last control step, scratch and work
+    pm = buf.pm
     sig = buf.sig
     ax = buf.ax
     scr = buf.scr
+    scr3 = buf.scr3
+    wm = buf.wm
+    wk_ik = buf.wk_ik
+    wk_ekf = buf.wk_ekf
+    ik_J = buf.ik_J
+    ik_A = buf.ik_A
+    ik_L = buf.ik_L
     status = buf.status
     t_fail = buf.t_fail
+    n_rows = buf.out.shape[0]
+    y = sig[SIG_Y]
+    qd_m = sig[SIG_QD_M]
+    x3m = sig[SIG_X3M]
+    fm = ax[AX_FM]
     q_c = scr[SCR_Q_C]
     qd_c = scr[SCR_QD_C]
     row = row0
@@ -656,39 +708,54 @@ def run_loop(inp, buf, step0, step1, row0):
         first = step == 0
         t = step / steps_per_s if steps_per_s > 0.0 else step * dt
         if step % ctrl_every == 0:
-            fd_on = _references(inp.traj, inp.traj_counts, mode, t, sig, ax)
-            _sense(inp.sense, buf.sense, step // ctrl_every, t, h, fd_on, sig[SIG_Y],
-                   ax[AX_FM], sig[SIG_F1], ax[AX_F2])
-            _actuator_states(p_m, buf.pm, sig[SIG_X3M])
+            # ---- references and sensors ----------------------------------------------
+            fd_on = _references(traj, traj_counts, mode, t, sig, ax)
+            _sense(inp.sense, buf.sense, step // ctrl_every, t, h, fd_on, y, fm,
+                   sig[SIG_F1], ax[AX_F2])
+            _actuator_states(p_m, pm, x3m)
             if first:
-                _start_estimators(mode, estimator, sig, ax[AX_FM], buf.z, buf.det_st.zj,
-                                  buf.lev, buf.zl, buf.ekf_st.x, buf.zf2, buf.mem[MEM_Q_REF])
-            _levant(buf.lev, sig[SIG_Y], h, st[R_LEVANT_L], inp.levant_lambdas, sig[SIG_QD_M])
+                _start_estimators(mode, estimator, sig, fm, z, zj, lev, zl, ekf_x, zf2,
+                                  mem[MEM_Q_REF])
+            # ---- estimate --------------------------------------------------------------
+            _levant(lev, y, h, st[R_LEVANT_L], lambdas, qd_m)
             if ms == MS_TRUE:
                 _oracle_state(buf.x, q_c, qd_c)
             else:
-                _model_state(ms, sig[SIG_Y], sig[SIG_QD_M], buf.z, q_c, qd_c)
-            code = _estimate(inp, p_m, wm, estimator, sig, ax, scr, buf.scr3, buf.z,
-                             buf.zf2, buf.det_st, buf.ekf_st, buf.wk_ekf)
+                _model_state(ms, y, qd_m, z, q_c, qd_c)
+            code = _eso_model(estimator, p_m, wm, sig, ax, scr, scr3, zf2)
+            if code == ST_OK:
+                _model_force_at_estimate(estimator, p_m, wm, z, zj, ekf_x, sig[SIG_Q_E],
+                                         ax[AX_FMODEL])
+                if estimator != EST_PASS:
+                    nb_eso_step(eso, z, zf2, y, scr[SCR_ACC], fm, ax[AX_FMODEL])
+                if estimator == EST_JUMP_HOLD:
+                    code = _jump_hold(det, det_st, p_m, wm, sig, ax, scr, scr3, zf2)
+                elif estimator == EST_EKF:
+                    code = _ekf(ekf, ekf_st, arm_m, wk_ekf, p_m, wm, sig, ax, scr, zf2)
             if code != ST_OK:
                 _fail(status, t_fail, code, step, t)
                 break
-            _select(inp, estimator, sig, buf.z, buf.zf2, buf.det_st, buf.ekf_st)
-            _reconfigure(cfg, estimator, sig, ax, buf.zf2, q_c, qd_c)
+            # ---- select, detect, reconfigure -------------------------------------------
+            _select(eso_c, estimator, sig, z, zj, fhat, ekf_x)
+            nb_detector_step(det, det_st, sig[SIG_F1_E], zf2)
+            _reconfigure(cfg, estimator, sig, ax, zf2, q_c, qd_c)
+            # ---- outer loop (task mode) --------------------------------------------------
             if mode == MODE_TASK:
-                code = _outer_loop(inp, buf, h)
+                code = _outer_loop(imp, imp_st, arm_m, wk_ik, cfg, st, h, sig, ax, mem, scr,
+                                   scr3, ik_J, ik_A, ik_L)
                 if code != ST_OK:
                     _fail(status, t_fail, code, step, t)
                     break
-            _inner_controller(p_m, wm, inp.fb, cfg, st, h, first, sig, ax, buf.mem, scr,
-                              buf.pm, buf.zl, buf.u)
-            nb_leakage_step(inp.eso, buf.zl, sig[SIG_X3M], scr[SCR_FGU])
-        if step % save_every == 0 and row < buf.out.shape[0]:
+            # ---- inner controller and the leakage ESO ------------------------------------
+            _inner_controller(p_m, wm, fb, cfg, st, h, first, sig, ax, mem, scr, pm, zl, u)
+            nb_leakage_step(eso, zl, x3m, scr[SCR_FGU])
+        # ---- save, plant step, check ---------------------------------------------------
+        if step % save_every == 0 and row < n_rows:
             _save_row(inp, buf, row, mode)
             row += 1
         if step == n_steps:
             break
-        _plant_step(inp.p, buf.wp, buf.x, buf.u, dt)
+        _plant_step(inp.p, buf.wp, buf.x, u, dt)
         _check_state(inp.p, buf.wp, buf.x, status, t_fail, step, dt)
         if status[STATUS_CODE] != ST_OK:
             break
