@@ -3,7 +3,7 @@ process, cold compile and warm start, and the per-step cost for n = 2, 3, 6 and 
 cylinder arm.
 
     NUMBA_NUM_THREADS=1 .venv/bin/python benchmarks/bench_closed_loop.py \
-        [--t-end 30] [--repeats 3] [--variant ftc_paper] [--yardstick PATH] [--skip-compile]
+        [--t-end 30] [--repeats 3] [--variant ftc_paper] [--yardstick PATH] [--skip-compile] [--skip-case1]
 
 * case 1: the compiled loop only (`SimulationSetup.loop`, compiled before the timing),
   ``--repeats`` runs of ``--t-end`` s at dt = 1e-5 s; min and median us/step. The
@@ -11,8 +11,8 @@ cylinder arm.
   repository; a hand-unrolled scalar loop of case 1, run here, never copied) is timed the
   same way, interleaved with the kernel's runs, and the ratio is kernel / yardstick.
 * cold compile: a fresh interpreter with empty caches (``NUMBA_CACHE_DIR`` and
-  ``HYDROFTC_CACHE`` in a temporary folder), wall time from start to the end of the first
-  step of a case-1 run; warm start: the same again with those caches filled.
+  ``HYDROFTC_CACHE`` in a temporary folder), wall time from start to the end of a first
+  (1 ms) case-1 run; warm start: the same again with those caches filled.
 * n = 2, 3, 6: a planar chain of n joints with the paper's joint-3 actuator (`ftc_paper`,
   0.5 s); the cylinder arm: the n = 3 chain with cylinder actuators.
 """
@@ -81,7 +81,7 @@ import time
 t0 = time.perf_counter()
 from hydroftc import load_scenario
 from hydroftc.simulate.runner import build_setup, run_variant
-setup = build_setup(load_scenario("case1"), t_end=1e-5, variant="{variant}")
+setup = build_setup(load_scenario("case1"), t_end=1e-3, variant="{variant}")
 run_variant(setup, "{variant}")
 print(time.perf_counter() - t0)
 """
@@ -94,14 +94,17 @@ def compile_times(variant: str) -> None:
         code = FIRST_STEP.format(variant=variant)
         for label in ("cold compile (empty caches)", "warm start (caches filled)"):
             t0 = time.perf_counter()
-            out = subprocess.run([sys.executable, "-c", code], env=env, check=True,
-                                 capture_output=True, text=True).stdout
+            res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                                 text=True)
+            if res.returncode != 0:
+                raise RuntimeError(res.stderr)
+            out = res.stdout
             total = time.perf_counter() - t0
             print(f"{label}: {total:.1f} s to the first step "
                   f"({float(out.strip().splitlines()[-1]):.1f} s inside Python)")
 
 
-def generic(n: int, *, cylinders: bool = False, t_end: float = 0.5) -> None:
+def generic(n: int, *, cylinders: bool = False, t_end: float = 0.5, repeats: int = 3) -> None:
     """A chain of n joints in a vertical plane (first link locked), `ftc_paper`."""
     from hydroftc.model import library
     from hydroftc.model.arm import SerialArm
@@ -133,12 +136,15 @@ def generic(n: int, *, cylinders: bool = False, t_end: float = 0.5) -> None:
         sc = sc.model_copy(update={"faults": [], "trajectory": sc.trajectory.model_copy(
             update={"joint": joints})})
         setup = build_setup(sc, t_end=t_end, variant="ftc_paper")
-        us, status = _loop_us(setup, "ftc_paper")
+        runs = [_loop_us(setup, "ftc_paper") for _ in range(repeats)]
+        status = runs[-1][1]
     finally:
         library._MODELS.clear()
         library._MODELS.update(orig)
     kind = "cylinders" if cylinders else "rotary"
-    print(f"generic n={n} ({kind}): {us:.3f} us/step (status {status})")
+    us = [r[0] for r in runs]
+    print(f"generic n={n} ({kind}): min {min(us):.3f} median {statistics.median(us):.3f} "
+          f"us/step (status {status})")
 
 
 if __name__ == "__main__":
@@ -148,10 +154,12 @@ if __name__ == "__main__":
     p.add_argument("--variant", default="ftc_paper")
     p.add_argument("--yardstick", type=Path, default=DEFAULT_YARDSTICK)
     p.add_argument("--skip-compile", action="store_true")
+    p.add_argument("--skip-case1", action="store_true")
     a = p.parse_args()
-    case1(a.t_end, a.variant, a.repeats, a.yardstick)
+    if not a.skip_case1:
+        case1(a.t_end, a.variant, a.repeats, a.yardstick)
     if not a.skip_compile:
         compile_times(a.variant)
     for n in (2, 3, 6):
-        generic(n)
-    generic(3, cylinders=True)
+        generic(n, repeats=a.repeats)
+    generic(3, cylinders=True, repeats=a.repeats)

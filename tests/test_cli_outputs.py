@@ -186,7 +186,9 @@ def test_ctrl_c_keeps_rows_marks_interrupted_and_exits_130(tmp_path):
     out = tmp_path / "int"
     env = {**os.environ, "PYTHONPATH": SRC, "NUMBA_NUM_THREADS": "1"}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "hydroftc.cli", "run", "case1", "--t-end", "20", "--no-plots",
+        # 100 s: long enough that the first progress line (after 5 s) comes mid-run with
+        # the engine kernel (~2 us/step: a 20 s run could finish before it)
+        [sys.executable, "-m", "hydroftc.cli", "run", "case1", "--t-end", "100", "--no-plots",
          "--variant", "no_ftc", "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     # wait for the first progress line: the kernel is running
@@ -196,7 +198,7 @@ def test_ctrl_c_keeps_rows_marks_interrupted_and_exits_130(tmp_path):
         line = proc.stderr.readline()
         if not line and proc.poll() is not None:
             break
-    assert "%" in line, line
+    assert "%" in line and "100 %" not in line, line
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, (stdout, stderr)
@@ -206,7 +208,7 @@ def test_ctrl_c_keeps_rows_marks_interrupted_and_exits_130(tmp_path):
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "interrupted" and m["variants"]["no_ftc"]["status"] == "interrupted"
     t_int = m["interrupted"]["time_s"]
-    assert 0 < t_int < 20
+    assert 0 < t_int < 100
     ds = xr.open_dataset(out / "results.nc", engine="h5netcdf")
     try:
         assert ds.attrs["run_status"] == "interrupted"

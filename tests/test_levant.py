@@ -116,3 +116,23 @@ def test_bad_input_names_argument(kwargs, name):
     args.update(kwargs)
     with pytest.raises(ValueError, match=name):
         levant_differentiate(**args)
+
+
+@pytest.mark.parametrize("order", [1, 2, 3])
+def test_step_with_precomputed_line_gains_is_bit_identical(order):
+    """The kernel's `nb_levant_step_gains` (factors -lambda_i L^(1/p) computed once by
+    `nb_levant_line_gains`) gives the same bits as `nb_levant_step` on a noisy sine."""
+    from hydroftc.estimation.levant import nb_levant_line_gains, nb_levant_step_gains
+
+    lam = levant_gains(order)
+    L, dt = 1000.0, 1e-5
+    g = np.zeros(order + 1)
+    nb_levant_line_gains(lam, L, g)
+    rng = np.random.default_rng(order)
+    za = np.zeros(order + 1)
+    zb = np.zeros(order + 1)
+    for k in range(5000):
+        f = np.sin(2 * np.pi * 0.2 * k * dt) + 1e-4 * rng.normal()
+        nb_levant_step(za, f, dt, L, lam)
+        nb_levant_step_gains(zb, f, dt, g)
+        assert np.array_equal(za, zb), k

@@ -185,7 +185,7 @@ def _human_seconds(s: float) -> str:
     return f"{s / 86400:.3g} days"
 
 
-COMPILE_SECONDS = 40  # cold compile of a generated closed-loop kernel on a busy 2-core machine
+COMPILE_SECONDS = 60  # cold compile of a generated closed-loop kernel (54 s measured, busy 2 cores)
 
 
 def kernel_is_cached() -> bool:

@@ -47,8 +47,10 @@ from .._jit import jit
 __all__ = [
     "levant_differentiate",
     "levant_gains",
+    "nb_levant_line_gains",
     "nb_levant_run",
     "nb_levant_step",
+    "nb_levant_step_gains",
     "nb_levant_step_taylor",
 ]
 
@@ -91,6 +93,34 @@ def nb_levant_step(z, f, dt, L, lambdas):
         v = -lambdas[i] * L ** (1.0 / p) * mag * s
         if i < k:
             v += z[i + 1]  # old z_(i+1): it is updated later in this loop
+        z[i] += dt * v
+        ref = v
+
+
+@jit
+def nb_levant_line_gains(lambdas, L, out):
+    """Per-line factors ``out[i] = -lambda_i L^(1/p_i)`` (p_i = k + 1 - i) of
+    `nb_levant_step`, (k+1,): constant over a run, so a kernel computes them once."""
+    k = lambdas.shape[0] - 1
+    for i in range(k + 1):
+        p = k + 1 - i
+        out[i] = -lambdas[i] * L ** (1.0 / p)
+
+
+@jit
+def nb_levant_step_gains(z, f, dt, g):
+    """`nb_levant_step` with the factors ``g`` of `nb_levant_line_gains` (same arithmetic,
+    bit for bit: ``-lambda_i L^(1/p)`` is the left-most product of each line there)."""
+    k = z.shape[0] - 1
+    ref = f
+    for i in range(k + 1):
+        p = k + 1 - i
+        e = z[i] - ref
+        s = 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
+        mag = abs(e) ** ((p - 1.0) / p) if p > 1 else 1.0
+        v = g[i] * mag * s
+        if i < k:
+            v += z[i + 1]
         z[i] += dt * v
         ref = v
 

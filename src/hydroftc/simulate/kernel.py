@@ -56,7 +56,7 @@ from hydroftc.engine.status import Status
 from hydroftc.estimation.detector import nb_detector_step, nb_jump_hold_step
 from hydroftc.estimation.ekf import nb_ekf_step
 from hydroftc.estimation.eso import nb_eso_step, nb_leakage_step
-from hydroftc.estimation.levant import nb_levant_step
+from hydroftc.estimation.levant import nb_levant_step_gains
 from hydroftc.faults import nb_fault_values, nb_normal
 from hydroftc.model.environment import E_KE, E_NX, E_NY, E_NZ, E_OFFSET, E_ON
 from hydroftc.model.hydraulics import H_A1, H_A2, H_PMAX, H_PMIN, H_QMAX, H_QMIN, H_UMAX, N_H
@@ -147,7 +147,8 @@ class KernelInput(NamedTuple):
     eso: tuple  # EsoDiscrete
     fb: np.ndarray  # (n, 5) FBSMC gains
     imp: np.ndarray  # (5, 3) impedance gains
-    levant_lambdas: np.ndarray
+    levant_lambdas: np.ndarray  # (order+1,) Levant gains lambda_i
+    levant_line_gains: np.ndarray  # (order+1,) -lambda_i L^(1/p), nb_levant_line_gains
     det: tuple  # DetectorParams
     ekf: tuple  # EkfParams
     config: np.ndarray  # int64 (N_CONFIG,)
@@ -293,10 +294,11 @@ def _start_estimators(mode, estimator, sig, fm, z, zj, lev, zl, ekf_x, zf2, q_re
 
 
 @jit
-def _levant(lev, y, h, lipschitz, lambdas, qd_m):
-    """Levant differentiator (Remark 1) of each encoder reading; qd_m (n,) rad/s."""
+def _levant(lev, y, h, line_gains, qd_m):
+    """Levant differentiator (Remark 1) of each encoder reading; qd_m (n,) rad/s.
+    line_gains: ``-lambda_i L^(1/p)`` per line (`nb_levant_line_gains`, computed once)."""
     for j in range(y.shape[0]):
-        nb_levant_step(lev[j], y[j], h, lipschitz, lambdas)
+        nb_levant_step_gains(lev[j], y[j], h, line_gains)
         qd_m[j] = lev[j, 1]
 
 
@@ -668,7 +670,7 @@ def run_loop(inp, buf, step0, step1, row0):
     ekf = inp.ekf
     fb = inp.fb
     imp = inp.imp
-    lambdas = inp.levant_lambdas
+    line_gains = inp.levant_line_gains
     # loop state
     u = buf.u
     z = buf.z
@@ -717,7 +719,7 @@ def run_loop(inp, buf, step0, step1, row0):
                 _start_estimators(mode, estimator, sig, fm, z, zj, lev, zl, ekf_x, zf2,
                                   mem[MEM_Q_REF])
             # ---- estimate --------------------------------------------------------------
-            _levant(lev, y, h, st[R_LEVANT_L], lambdas, qd_m)
+            _levant(lev, y, h, line_gains, qd_m)
             if ms == MS_TRUE:
                 _oracle_state(buf.x, q_c, qd_c)
             else:

@@ -38,7 +38,7 @@ from ..engine.status import Status
 from ..estimation.detector import JumpHoldGains, make_detector
 from ..estimation.ekf import EkfGains, make_ekf, reset
 from ..estimation.eso import MODEL_STATES, EsoGains, LeakageGains, discretise_eso
-from ..estimation.levant import levant_gains
+from ..estimation.levant import levant_gains, nb_levant_line_gains
 from ..faults import fault_row, noise_keys, pressure_channel
 from ..model.arm import make_arm_work
 from ..model.environment import Wall
@@ -254,6 +254,9 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
                             np.full(2 * n, nz.pressure_Pa), np.full(3, nz.force_N)])
     inv_dt = 1.0 / t.dt
     steps_per_s = float(round(inv_dt)) if abs(inv_dt - round(inv_dt)) < 1e-9 * inv_dt else 0.0
+    lam = levant_gains(ob.levant_order)
+    line_gains = np.zeros(lam.shape[0])
+    nb_levant_line_gains(lam, float(ob.levant_lipschitz), line_gains)
     p_plant = pack_params(plant.arm, actuator_table(list(plant.actuators)), wall_plant)
     p_model = pack_params(model.arm, actuator_table(list(model.actuators)), wall_model)
     faults = _fault_table(sc, n)
@@ -284,7 +287,7 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
         st[K.R_STEPS_PER_S] = steps_per_s
         inputs[name] = K.KernelInput(
             p_plant, p_model, model.arm.data, traj, counts, eso_d, fb.array(), imp,
-            levant_gains(ob.levant_order), det_params, ekf_params, cfg, st, off,
+            lam, line_gains, det_params, ekf_params, cfg, st, off,
             K.SenseInput(p_plant, faults, keys, sigma))
     n_save = n_steps // t.save_every + 1
     mod = codegen.generated_kernel(p_plant, p_model) if kernel == "generated" else K
