@@ -117,6 +117,8 @@ SCR_Q_C, SCR_QD_C, SCR_ACC, SCR_TMP, SCR_HVEC, SCR_FGU, SCR_TAU_MEAS, SCR_TAU_EX
 N_SCR = 8
 SCR3_IMP_ACC, SCR3_IK_E, SCR3_F_NET = range(3)
 N_SCR3 = 3
+# columns of inp.fb (n, 5): FBSMC gains of (27)-(31) (control.fbsmc.FbsmcGains.array)
+FB_LAM, FB_K1, FB_ETA1, FB_K2, FB_ETA2 = range(5)
 
 
 class SenseInput(NamedTuple):
@@ -145,7 +147,7 @@ class KernelInput(NamedTuple):
     traj: np.ndarray
     traj_counts: np.ndarray
     eso: tuple  # EsoDiscrete
-    fb: np.ndarray  # (n, 5) FBSMC gains
+    fb: np.ndarray  # (n, 5) FBSMC gains, columns FB_*
     imp: np.ndarray  # (5, 3) impedance gains
     levant_lambdas: np.ndarray  # (order+1,) Levant gains lambda_i
     levant_line_gains: np.ndarray  # (order+1,) -lambda_i L^(1/p), nb_levant_line_gains
@@ -503,15 +505,15 @@ def _inner_controller(p_m, wm, fb, cfg, st, h, first, sig, ax, mem, scr, pm, zl,
     for j in range(n):
         e1 = q_c[j] - sig[SIG_X1D, j]
         e2 = qd_c[j] - sig[SIG_X2D, j]
-        lam = fb[j, 0]
+        lam = fb[j, FB_LAM]
         s1v[j] = e2 + lam * e1
         acc[j] = sig[SIG_DX2D, j] - lam * e2  # x2s'
         tmp[j] = sig[SIG_X2D, j] - lam * e1  # x2s
     controller_terms(p_m, wm, q_c, qd_c, tmp, acc, hvec)  # M x2s' + C x2s + G, and J
     oj = int(p_m[W_J])
     for j in range(n):
-        tau_d = hvec[j] + delta_hat[j] - fb[j, 1] * s1v[j] \
-            - fb[j, 2] * np.tanh(s1v[j] / st[R_DELTA])
+        tau_d = hvec[j] + delta_hat[j] - fb[j, FB_K1] * s1v[j] \
+            - fb[j, FB_ETA1] * np.tanh(s1v[j] / st[R_DELTA])
         for k in range(3):
             tau_d -= wm[oj + k * n + j] * F_c[k]
         _, dxdq = geometry(p_m, j, q_c[j])
@@ -534,8 +536,8 @@ def _inner_controller(p_m, wm, fb, cfg, st, h, first, sig, ax, mem, scr, pm, zl,
         p1 = pm[j]  # the valve terms (31) use the pressure sensors
         p2 = pm[n + j]
         f_j, _, _, _ = x3_terms(p_m, j, q_c[j], qd_c[j], p1, p2, 1.0)
-        num = -f_j + zl[j, 1] + x3d_dot[j] - fb[j, 3] * s2 \
-            - fb[j, 4] * nb_sign(s2) - dxdq * s1v[j]
+        num = -f_j + zl[j, 1] + x3d_dot[j] - fb[j, FB_K2] * s2 \
+            - fb[j, FB_ETA2] * nb_sign(s2) - dxdq * s1v[j]
         _, g_j, _, _ = x3_terms(p_m, j, q_c[j], qd_c[j], p1, p2, num)
         u[j] = _saturate(num / g_j if g_j > 0.0 else 0.0, _hyd(p_m, j, H_UMAX))
         delta_hat[j] += -st[R_GAMMA_DELTA] * s1v[j] * h
