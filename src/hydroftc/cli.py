@@ -316,13 +316,40 @@ def _toml_ready(obj):
 
 @app.command()
 def analyze(scenario: str, as_json: bool = typer.Option(False, "--json",
-                                                         help="print the JSON report")):
-    """Stability (A1, A2, Lyapunov, bounds) and observability at the scenario's poses.
+                                                         help="print the JSON report"),
+            mass_uncertainty: float = typer.Option(
+                0.10, "--mass-uncertainty",
+                help="slow-fault limit: each link's mass and inertia +- this fraction"),
+            com_uncertainty: float = typer.Option(
+                0.0, "--com-uncertainty",
+                help="slow-fault limit: each COM coordinate +- this, m"),
+            leakage_factor: float = typer.Option(
+                2.0, "--leakage-factor",
+                help="slow-fault limit: plant leakage up to this factor (not in the torque "
+                     "balance: reported, no effect)"),
+            wall_stiffness_uncertainty: float = typer.Option(
+                0.20, "--wall-stiffness-uncertainty",
+                help="slow-fault limit: wall stiffness +- this fraction (scenarios with a wall)"),
+            wall_offset_uncertainty: float = typer.Option(
+                0.0, "--wall-offset-uncertainty",
+                help="slow-fault limit: wall position +- this along its normal, m"),
+            window: float = typer.Option(
+                None, "--window",
+                help="slow-fault limit over every window of this length, s (default: the "
+                     "whole path)"),
+            pressure_noise: float = typer.Option(
+                None, "--pressure-noise",
+                help="slow-fault limit with this pressure-sensor noise, Pa (default: the "
+                     "scenario's noise.pressure_Pa; 0: noise-free only)")):
+    """Stability (A1, A2, Lyapunov, bounds) and observability at the scenario's poses, and
+    the slow encoder-fault limit set by model error (docs/estimators.md).
 
-    Angles are in deg in the text and in the JSON (``q_deg``); ``units`` in the JSON gives
-    the unit of every quantity. Contact is analysed only when the scenario has a wall."""
+    Angles are in deg in the text and in the JSON (``q_deg``, ``limit_deg``); ``units`` in
+    the JSON gives the unit of every quantity. Contact is analysed only when the scenario
+    has a wall."""
     from .analysis import analyze as run_analysis
     from .analysis import format_report
+    from .analysis.limits import Uncertainty, format_limit, scenario_limit
 
     sc = _load(scenario)
     try:
@@ -332,7 +359,27 @@ def analyze(scenario: str, as_json: bool = typer.Option(False, "--json",
         _fail(str(err))
     if not sc.environment.enabled:
         report = _without_contact(report)
-    text_extra = ""
+    opts = (("--mass-uncertainty", mass_uncertainty), ("--com-uncertainty", com_uncertainty),
+            ("--leakage-factor", leakage_factor),
+            ("--wall-stiffness-uncertainty", wall_stiffness_uncertainty),
+            ("--wall-offset-uncertainty", wall_offset_uncertainty))
+    for opt, v in opts:
+        if not (np.isfinite(v) and v >= 0):
+            _fail(f"{opt}: must be finite and >= 0, got {v:g}")
+    if pressure_noise is not None and not (np.isfinite(pressure_noise) and pressure_noise >= 0):
+        _fail(f"--pressure-noise: must be finite and >= 0, got {pressure_noise:g}")
+    if window is not None and not (np.isfinite(window) and window > 0):
+        _fail(f"--window: must be > 0 s, got {window:g}")
+    try:
+        unc = Uncertainty(mass_rel=mass_uncertainty, com_m=com_uncertainty,
+                          leakage_scale=leakage_factor,
+                          wall_stiffness_rel=wall_stiffness_uncertainty,
+                          wall_offset_m=wall_offset_uncertainty)
+        report["slow_fault_limit"] = scenario_limit(sc, unc, window_s=window,
+                                                    pressure_noise_Pa=pressure_noise)
+    except (ScenarioError, ValueError) as err:
+        _fail(str(err))
+    text_extra = "\n" + format_limit(report["slow_fault_limit"])
     if sc.trajectory.mode == "task" and sc.environment.enabled:
         from .analysis.impedance import force_loop
 
@@ -340,7 +387,7 @@ def analyze(scenario: str, as_json: bool = typer.Option(False, "--json",
         fl = force_loop(im.D, im.B, im.K, im.KP, im.KI, sc.environment.stiffness_N_per_m)
         report["impedance_force_loop"] = fl
         verdict = "stable" if fl["stable"] else "UNSTABLE"
-        text_extra = (f"\nImpedance force loop (2)-(3) on the wall, perfect inner loop: {verdict}; "
+        text_extra += (f"\nImpedance force loop (2)-(3) on the wall, perfect inner loop: {verdict}; "
                       f"Routh margin B(K+KP Ke)/(D KI Ke) = {fl['routh_margin']:.3g} "
                       f"(> 1 needed), slowest root real part {fl['max_real']:.3g} 1/s.")
         paper = force_loop(10.0, 100.0, 500.0, 4.0, 60.0, 5000.0)

@@ -1,5 +1,9 @@
-"""Stability of the observers ((16)-(26), (45)-(50)) and observability of the faults."""
+"""Stability of the observers ((16)-(26), (45)-(50)), observability of the faults and the
+slow-fault limit set by model error (`limits`)."""
 
+from .limits import Uncertainty as Uncertainty
+from .limits import scenario_limit as scenario_limit
+from .limits import slow_fault_limit as slow_fault_limit
 from .observability import fault_augmented_linearization as fault_augmented_linearization
 from .observability import observability as observability
 from .observability import observability_matrix as observability_matrix
@@ -26,6 +30,9 @@ __all__ = [
     "observability",
     "observability_matrix",
     "scaled_eso_matrix",
+    "scenario_limit",
+    "slow_fault_limit",
     "static_stiffness",
+    "Uncertainty",
     "validate_gains",
 ]

@@ -30,6 +30,13 @@ UNITS: dict[str, str] = {
     "radius": "normalised error", "bound": "normalised error",
     # impedance force loop (2)-(3)
     "routh_margin": "1", "roots": "1/s", "characteristic": "polynomial coefficients (s^-k)",
+    # slow encoder-fault limit set by model error (analysis/limits.py)
+    "limit_deg": "deg", "nominal_bias_deg": "deg", "mass_rel": "1 (relative half-width)",
+    "com_m": "m (half-width)", "leakage_scale": "1 (factor on C_leak)",
+    "wall_stiffness_rel": "1 (relative half-width)", "wall_offset_m": "m (half-width)",
+    "window_s": "s", "n_samples": "count", "limit_noisy_deg": "deg",
+    "pressure_noise_Pa": "Pa (standard deviation)", "force_noise_N": "N (standard deviation)",
+    "sample_rate_hz": "Hz",
 }
 NAMED_VECTORS = {"unobservable_direction"}
 
