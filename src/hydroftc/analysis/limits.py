@@ -50,6 +50,22 @@ box is ``B_j = sum_i |P_ji| h_i`` (the exact L1 form of the box). ``L_j <= B_j``
 sigma_P^2)``, wall row ``1 / sigma_F^2``; the identity (SI units, N m and N) if either noise
 is zero. ``L`` does not depend on ``W`` (an equality constraint); ``B`` does.
 
+**With noise (two-point bound).** ``L`` is the noise-free limit and it is discontinuous:
+a window of three samples of a moving pendulum already "separates" a fault from a mass
+error. With the noise, two hypotheses whose mean outputs differ by less than the noise
+cannot be told apart: with W whitened and scaled by the number of measurements each
+analysis sample stands for (``sample_rate_hz * dt_sample``), the pair ``(f_0 +- e,
+theta_0 +- u)`` is at Mahalanobis distance ``d = 2 |A e - B u|`` (``A = W^(1/2) S_f``,
+``B = W^(1/2) S_theta``); for ``d <= 1`` every test between them errs with probability
+``>= Phi(-1/2) = 31 %`` (Le Cam), so no estimator guarantees ``|f_hat_j - f_j| < |e_j|``
+with confidence above 69 %. ``L^noise_j = max { |e_j| : |A e - B u| <= 1/2, |u_i| <= h_i }
+= max_v (P v)_j + sigma_j sqrt(1/4 - |R v|^2)`` with ``u = diag(h) v``,
+``sigma_j = sqrt((A^T A)^-1_jj)`` (a concave maximisation over the box, SLSQP from the LP
+optimum; ``L^noise >= L + sigma_j / 2``). It is continuous, grows as the window shrinks
+and reduces to the noise-only term ``sigma_j / 2`` at zero uncertainty. White noise at
+the control rate is optimistic (real sensors are band-limited and correlated): treat it
+as the floor it is.
+
 Assumptions: (i) the fault is constant over the window (a drift of rate ``r`` adds an error
 of order ``r T``, not counted); (ii) first-order linearisation in ``f`` and ``theta``;
 (iii) the window is the whole trajectory or, with ``window_s``, every sliding window of
@@ -59,8 +75,10 @@ carries q (through the chamber volumes and ``A J_a(q) q'``), but it is usable on
 trusted valve, bulk-modulus and leakage model; it is not used. Leakage enters (6) only,
 not the torque balance (the pressure sensors measure the torque whatever the leakage), so
 it does not limit the encoder-fault estimate in this bound (reported as such).
-A pose where ``S_f`` is singular (no torque gradient, e.g. a pendulum horizontal-free of
-gravity stiffness) leaves the fault unobservable: the limit is infinite there.
+A path where the stacked ``S_f`` is singular (no torque gradient: a pendulum held
+horizontal, ``tau = m g l cos q`` with ``d tau / dq = -m g l sin q = 0`` at ``q = 0``; the
+paper arm with link 3 horizontal for joint 3) leaves the fault unobservable: every
+figure is infinite there (None in JSON, "unobservable" in the text).
 
 Shapes: n joints, N samples, k uncertain parameters; angles rad inside, deg in reports.
 """
