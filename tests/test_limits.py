@@ -224,3 +224,35 @@ def test_leakage_does_not_enter_the_bound():
     a = scenario_limit(sc, Uncertainty(leakage_scale=1.0), n_samples=41)
     b = scenario_limit(sc, Uncertainty(leakage_scale=10.0), n_samples=41)
     assert a["limit_deg"] == b["limit_deg"] and a["nominal_bias_deg"] == b["nominal_bias_deg"]
+
+
+def test_wall_row_sensitivities_match_finite_differences():
+    model = paper_3dof()
+    arm = model.arm
+    q0 = np.radians([30.0, -20.0])
+    nrm = np.array([0.0, 0.0, 1.0])
+    K_e = 5000.0
+    offset = float(nrm @ arm.fk(q0)) + 0.004  # 4 mm into the wall
+
+    def wall_force(q):
+        return K_e * max(0.0, offset - nrm @ arm.fk(q))
+
+    F = wall_force(q0) * nrm
+    path = PathSamples.make([0.0], q0[None, :], force=F[None, :])
+    unc = Uncertainty(mass_rel=0.1, wall_stiffness_rel=0.2, wall_offset_m=0.002)
+    s = sensitivities(arm, path, uncertainty=unc, K_e=K_e, nrm=nrm, wall=True)
+    h = 1e-7
+    for j in range(2):
+        dq = np.zeros(2)
+        dq[j] = h
+        fd = (wall_force(q0 + dq) - wall_force(q0 - dq)) / (2 * h)
+        assert s["S_f"][0, 2, j] == pytest.approx(fd, rel=1e-6)
+        # the torque rows hold the measured force fixed: d/dq of -J^T F is in them
+        tp = _torque(arm, q0 + dq, np.zeros(2), np.zeros(2)) - arm.jacobian(q0 + dq).T @ F
+        tm = _torque(arm, q0 - dq, np.zeros(2), np.zeros(2)) - arm.jacobian(q0 - dq).T @ F
+        np.testing.assert_allclose(s["S_f"][0, :2, j], (tp - tm) / (2 * h), rtol=1e-5)
+    names = s["names"]
+    St = s["S_theta"][0]
+    assert St[2, names.index("wall_stiffness_scale")] == pytest.approx(wall_force(q0))
+    assert St[2, names.index("wall_offset_m")] == pytest.approx(K_e)
+    assert np.all(St[:2, names.index("wall_offset_m")] == 0.0)  # not in the torque rows
