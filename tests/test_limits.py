@@ -195,7 +195,7 @@ def test_cli_reports_an_unobservable_joint_in_words(tmp_path):
     res = CliRunner().invoke(app, ["analyze", str(p)], catch_exceptions=False)
     assert res.exit_code == 0, res.output
     assert "joint3: unobservable" in res.stdout
-    assert "joint2: any estimator" in res.stdout
+    assert "joint2: any estimator (noise-free)" in res.stdout
     rep = json.loads(CliRunner().invoke(app, ["analyze", str(p), "--json"]).stdout)
     lim = rep["slow_fault_limit"]
     assert lim["observable"] == [True, False] and lim["limit_deg"][1] is None
@@ -214,7 +214,7 @@ def test_cli_analyze_reports_the_limit_with_units_and_options():
     np.testing.assert_allclose(rep2["nominal_bias_deg"], 2 * np.array(lim["nominal_bias_deg"]),
                                rtol=1e-6)
     text = r.invoke(app, ["analyze", "case2", "--wall-stiffness-uncertainty", "0.3"]).stdout
-    assert "wall stiffness +-30 %" in text and "joint3: any estimator" in text
+    assert "wall stiffness +-30 %" in text and "joint3: any estimator (noise-free)" in text
     res = r.invoke(app, ["analyze", "case1", "--mass-uncertainty", "-1"])
     assert res.exit_code == 2 and "--mass-uncertainty" in res.stderr
 

@@ -548,7 +548,7 @@ def format_limit(rep: dict) -> str:
         lim = rep["limit_deg"][j]
         words = (" (the path separates the fault from the parameters: estimated jointly, "
                  "both are identifiable)" if lim == 0.0 else "")
-        out.append(f"  {name}: any estimator >= {lim:.3g} deg{words}; an estimator "
+        out.append(f"  {name}: any estimator (noise-free) >= {lim:.3g} deg{words}; an estimator "
                    f"trusting the nominal parameters up to {rep['nominal_bias_deg'][j]:.3g} deg")
         if rep.get("limit_noisy_deg") is not None:
             out.append(f"    with the sensor noise (pressure {rep['pressure_noise_Pa']:g} Pa at "
