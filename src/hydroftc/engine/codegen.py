@@ -417,7 +417,8 @@ def generate_source(p: np.ndarray, *, fastmath: bool = False) -> str:
 
     fastmath: compile with numba's ``fastmath={"contract", "arcp"}`` (fused multiply-add and
     reciprocal division; results differ from the generic code by O(1e-16) per operation). The
-    other fast-math flags are never used: ``fastmath=True`` makes ``np.isfinite(nan)`` true.
+    other fast-math flags are never used: the full set (fastmath set to True) makes
+    ``np.isfinite(nan)`` true.
     """
     baked = structure_entries(p)
     n = int(p[P_N])
