@@ -25,6 +25,17 @@ def random_arm(rng, n):
     )
 
 
+def tree_paths(obj, prefix=()):
+    """Every key/index path of a nested dict/list (a leaf's path included), depth first."""
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            yield from tree_paths(v, (*prefix, k))
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            yield from tree_paths(v, (*prefix, i))
+    yield prefix
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)

@@ -22,6 +22,7 @@ import tomli_w
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from conftest import tree_paths
 from hydroftc.scenario import ScenarioError, load_scenario
 from hydroftc.simulate.runner import simulate
 
@@ -35,16 +36,6 @@ KNOWN = {"scenario", "name", "time", "trajectory", "environment", "faults", "noi
          "model_mismatch", "arm", "description"}
 MAX_STEPS = 5000  # 0.05 s at the bundled dt = 1e-5 s
 FIELD = re.compile(r"^\S.{0,200}?: \S")  # "faults.0.channel: ..." / "scenario: ..."
-
-
-def _paths(obj, prefix=()):
-    if isinstance(obj, dict):
-        for k, v in obj.items():
-            yield from _paths(v, (*prefix, k))
-    elif isinstance(obj, list):
-        for i, v in enumerate(obj):
-            yield from _paths(v, (*prefix, i))
-    yield prefix
 
 
 def _get(data, path):
@@ -67,7 +58,7 @@ def mutated(draw):
     data = copy.deepcopy(BUNDLED[base])
     kinds = []
     for _ in range(draw(st.integers(1, 3))):
-        paths = [p for p in _paths(data) if p]
+        paths = [p for p in tree_paths(data) if p]
         path = draw(st.sampled_from(paths))
         parent = _get(data, path[:-1])
         op = draw(st.sampled_from(["type", "value", "scale", "delete", "extra"]))

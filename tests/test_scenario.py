@@ -6,22 +6,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from conftest import tree_paths
 from hydroftc.scenario import ScenarioError, check, load_scenario, parse_scenario
 
 
 @pytest.fixture(scope="module")
 def valid():
     return load_scenario("case1").model_dump(by_alias=True, exclude_none=True)
-
-
-def _paths(obj, prefix=()):
-    if isinstance(obj, dict):
-        for k, v in obj.items():
-            yield from _paths(v, (*prefix, k))
-    elif isinstance(obj, list):
-        for i, v in enumerate(obj):
-            yield from _paths(v, (*prefix, i))
-    yield prefix
 
 
 def _set(data, path, value):
@@ -72,7 +63,7 @@ junk = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6),
 @given(data=st.data())
 def test_random_corruptions_never_traceback(valid, data):
     """Any corruption of any field either validates or raises ScenarioError (one line)."""
-    paths = [p for p in _paths(valid) if p]
+    paths = [p for p in tree_paths(valid) if p]
     corrupted = copy.deepcopy(valid)
     for _ in range(data.draw(st.integers(1, 3))):
         path = data.draw(st.sampled_from(paths))
