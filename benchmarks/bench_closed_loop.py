@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from hydroftc import load_scenario
-from hydroftc.simulate.runner import _buffers, build_setup
+from hydroftc.engine.runner import _buffers, build_setup
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_YARDSTICK = ROOT.parent / "shared" / "reference" / "scalar_case1.py"
@@ -80,7 +80,7 @@ FIRST_STEP = """
 import time
 t0 = time.perf_counter()
 from hydroftc import load_scenario
-from hydroftc.simulate.runner import build_setup, run_variant
+from hydroftc.engine.runner import build_setup, run_variant
 setup = build_setup(load_scenario("case1"), t_end=1e-3, variant="{variant}")
 run_variant(setup, "{variant}")
 print(time.perf_counter() - t0)

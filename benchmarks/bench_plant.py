@@ -10,11 +10,11 @@ import time
 import numpy as np
 
 from hydroftc._jit import jit_entry
+from hydroftc.engine.runner import initial_state
 from hydroftc.model.environment import Wall
 from hydroftc.model.hydraulics import actuator_table
 from hydroftc.model.library import paper_3dof
 from hydroftc.model.plant import make_plant_work, nb_rk4_step
-from hydroftc.simulate.runner import initial_state
 
 
 @jit_entry

@@ -89,7 +89,7 @@ def test_case2_ftc_paper_second_phase_oscillates_at_the_analysed_contact_mode(ca
     ~45 rad/s, decay ~0.06 1/s). In the second force phase (15 N, 13.5-17 s) the real force
     of ftc_paper oscillates at that frequency (within 10 %) and misses the 1.5 N claim."""
     from hydroftc.analysis import analyze
-    from hydroftc.cli import analysis_inputs
+    from hydroftc.analysis.scenario_inputs import analysis_inputs
 
     ds = case2_run
     f_rms, _ = _phase_metrics(ds, "ftc_paper", 13.5, 17.0)

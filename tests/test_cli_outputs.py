@@ -246,8 +246,8 @@ def test_simulate_api_stops_at_ctrl_c_and_keeps_the_rows(variant_run, monkeypatc
     variant that was running keeps its rows, marked interrupted; later variants are not run."""
     import numpy as np
 
-    from hydroftc.simulate import kernel as K
-    from hydroftc.simulate.runner import simulate
+    from hydroftc.engine import kernel as K
+    from hydroftc.engine.runner import simulate
 
     real = K.run_kernel
     calls = {"n": 0}

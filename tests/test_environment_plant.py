@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 
 from conftest import random_arm
+from hydroftc.engine.runner import initial_state
 from hydroftc.model.environment import Wall, nb_contact_force
 from hydroftc.model.hydraulics import actuator_table, nb_torque
 from hydroftc.model.library import paper_3dof
 from hydroftc.model.plant import make_plant_work, nb_plant_rhs, nb_rk4_step, state_slices
-from hydroftc.simulate.runner import initial_state
 
 
 def _force(env, X, V):

@@ -62,7 +62,7 @@ def test_weak_observability_pose_warned_and_worse_in_simulation():
     weak observability, and the gravity-referenced EKF's fault estimate is worse there
     than at the case-1 pose in simulation (same fault, same horizon)."""
     from hydroftc.analysis import analyze
-    from hydroftc.cli import analysis_inputs
+    from hydroftc.analysis.scenario_inputs import analysis_inputs
 
     base = load_scenario("case1").replace(
         variants={"ekf": {"estimator": "gravity_ekf", "feedback": "estimated"}},

@@ -23,8 +23,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from conftest import tree_paths
+from hydroftc.engine.runner import simulate
 from hydroftc.scenario import ScenarioError, load_scenario
-from hydroftc.simulate.runner import simulate
 
 BUNDLED = {}
 for _name in ("case1", "case2"):

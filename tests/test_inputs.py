@@ -50,7 +50,7 @@ def test_replace_runs_the_arm_checks_of_load_scenario(case1):
 def test_kernel_entry_validates_indices_even_without_replace(case1):
     """A Scenario built around the validators (model_construct) is still stopped before the
     kernel: build_setup calls check_indices."""
-    from hydroftc.simulate.runner import build_setup
+    from hydroftc.engine.runner import build_setup
 
     bad_fault = case1.faults[0].model_copy(update={"channel": 7})
     sc = case1.model_copy(update={"faults": [bad_fault]})

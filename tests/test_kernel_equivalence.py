@@ -31,7 +31,7 @@ import numpy as np
 import pytest
 
 from hydroftc import load_scenario
-from hydroftc.simulate import runner
+from hydroftc.engine import runner
 
 SIGNALS = ("q", "qd", "p1", "p2", "u", "q_est", "qd_measured", "force_measured",
            "ee_position")

@@ -8,8 +8,8 @@ import pytest
 import xarray as xr
 
 from hydroftc import load_scenario, simulate
+from hydroftc.engine.runner import _fault_table, build_setup
 from hydroftc.scenario import ScenarioError, check, parse_scenario
-from hydroftc.simulate.runner import _fault_table, build_setup
 
 
 def test_six_dof_through_the_cli(tmp_path):

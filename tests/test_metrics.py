@@ -571,7 +571,7 @@ def test_wall_is_recovered_from_contact():
 
 def _dataset_without_running(sc):
     """The runner's Dataset for ``sc`` with empty (NaN) signals: no kernel is run."""
-    from hydroftc.simulate.runner import build_setup, to_dataset
+    from hydroftc.engine.runner import build_setup, to_dataset
 
     setup = build_setup(sc, t_end=0.01)
     empty = {"out": np.full((1, setup.width), np.nan), "rows": 0, "status": "ok",
@@ -615,9 +615,9 @@ def test_paper_eso_at_the_true_state_is_labelled_oracle_everywhere():
 
 
 def test_scenario_without_model_state_is_not_an_oracle():
+    from hydroftc.engine import kernel as K
     from hydroftc.estimation.eso import MODEL_STATES
     from hydroftc.scenario import is_oracle, load_scenario, parse_scenario
-    from hydroftc.simulate import kernel as K
 
     data = load_scenario("case1").model_dump(by_alias=True)
     del data["observer"]["model_state"]  # a user's scenario that does not choose

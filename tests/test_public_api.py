@@ -27,4 +27,39 @@ def test_simulate_is_the_function():
     assert callable(hydroftc.simulate)
     from hydroftc import simulate
 
-    assert simulate.__module__ == "hydroftc.simulate.runner"
+    assert simulate.__module__ == "hydroftc.engine.runner"
+
+
+def test_no_public_name_shadows_a_subpackage():
+    """``from hydroftc import simulate`` gives the function and every submodule still
+    imports by its dotted name (issue 10: ``import hydroftc.simulate.kernel`` used to fail
+    because the function hid the subpackage)."""
+    import importlib
+    import pkgutil
+
+    import hydroftc
+
+    modules = {m.name for m in pkgutil.iter_modules(hydroftc.__path__)}
+    assert not modules & set(hydroftc.__all__), modules & set(hydroftc.__all__)
+    for name in ("hydroftc.engine.kernel", "hydroftc.engine.runner", "hydroftc.sweeps"):
+        assert importlib.import_module(name).__name__ == name
+
+
+def test_scenario_does_not_import_the_engine():
+    """The scenario layer sits below the engine: scenario.py imports nothing of
+    `hydroftc.engine`, not even inside a function (the old scenario <-> runner cycle)."""
+    import ast
+    from pathlib import Path
+
+    import hydroftc.scenario
+
+    tree = ast.parse(Path(hydroftc.scenario.__file__).read_text())
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            mod = ("." * node.level) + (node.module or "")
+            if mod.lstrip(".").startswith("engine") or "hydroftc.engine" in mod:
+                found.append((node.lineno, mod))
+        elif isinstance(node, ast.Import):
+            found += [(node.lineno, a.name) for a in node.names if "engine" in a.name]
+    assert not found, found

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from hydroftc import load_scenario, simulate
+from hydroftc.engine import kernel as K
+from hydroftc.engine.runner import build_setup
 from hydroftc.faults import nb_normal, noise_keys
 from hydroftc.model.library import paper_3dof
-from hydroftc.simulate import kernel as K
-from hydroftc.simulate.runner import build_setup
 
 NOISY = {"noise.encoder_deg": 0.05, "noise.force_N": 0.2, "noise.pressure_Pa": 2e4,
          "noise.seed": 7, "faults": []}

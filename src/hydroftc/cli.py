@@ -179,6 +179,7 @@ def _run(scenario, out, dt, t_end, variant, no_plots, report, quiet, max_output_
     import tomli_w
 
     from .analysis.metrics import compute_metrics, summary_table
+    from .engine.runner import build_setup, run_variant, to_dataset, with_time
     from .outputs import (
         COMPILE_SECONDS,
         estimate_run,
@@ -188,7 +189,6 @@ def _run(scenario, out, dt, t_end, variant, no_plots, report, quiet, max_output_
         write_netcdf_atomic,
         write_text_atomic,
     )
-    from .simulate.runner import build_setup, run_variant, to_dataset, with_time
 
     for opt, v in (("--max-output-gib", max_output_gib), ("--max-run-hours", max_run_hours)):
         if not v > 0:
@@ -350,6 +350,7 @@ def analyze(scenario: str, as_json: bool = typer.Option(False, "--json",
     from .analysis import analyze as run_analysis
     from .analysis import format_report
     from .analysis.limits import Uncertainty, format_limit, scenario_limit
+    from .analysis.scenario_inputs import analysis_inputs
 
     sc = _load(scenario)
     try:
@@ -415,46 +416,6 @@ def _without_contact(report):
         else:
             out[k] = v
     return out
-
-
-def analysis_inputs(sc: Scenario):
-    """Arm, operating poses (rad) and gains of a scenario for `hydroftc.analysis.analyze`."""
-    from .control.trajectories import evaluate
-    from .scenario import arm_model
-    from .simulate.runner import reference_channels
-
-    model = arm_model(sc)
-    arm = model.arm
-    n = arm.n
-    chans = reference_channels(sc, n)
-    ts = np.linspace(0.0, sc.time.t_end, 13)
-    if sc.trajectory.mode == "joint":
-        poses = np.array([[evaluate(c, t)[0, 0] for c in chans] for t in ts])
-    else:
-        from .simulate.runner import initial_pose
-
-        q = initial_pose(sc, model, chans)
-        poses = []
-        for t in ts:
-            X = np.array([evaluate(chans[k], t)[0, 0] for k in range(3)])
-            if sc.environment.enabled:
-                nrm = np.asarray(sc.environment.normal) / np.linalg.norm(sc.environment.normal)
-                X = X + max(0.0, sc.environment.offset_m - X @ nrm) * nrm
-            for _ in range(50):
-                J = arm.jacobian(q)
-                q = q + np.linalg.solve(J.T @ J + 1e-8 * np.eye(n), J.T @ (X - arm.fk(q)))
-            poses.append(q.copy())
-        poses = np.array(poses)
-    ob = sc.observer
-    gains = {"sigma1": ob.sigma1, "alpha1": np.full(n, ob.alpha1),
-             "alpha2": np.full(n, ob.alpha2), "eta_f1": np.full(n, ob.eta_f1),
-             "eta_f2": np.full(3, ob.eta_f2), "alpha3": np.full(n, ob.alpha3),
-             "sigma2": ob.sigma2}
-    env = sc.environment
-    kw = {"K_e": env.stiffness_N_per_m if env.enabled else 0.0, "nrm": env.normal,
-          "offset": env.offset_m if env.enabled else None,
-          "model_state": "estimated" if ob.model_state == "estimated" else "true"}
-    return arm, poses, gains, kw
 
 
 @app.command("sweep")

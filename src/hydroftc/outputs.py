@@ -153,8 +153,8 @@ class RunEstimate(dict):
 
 def estimate_run(sc, n_variants: int | None = None) -> RunEstimate:
     """Output size and run time of scenario ``sc`` (a `Scenario`) before running it."""
+    from .engine.signals import offsets
     from .model.library import get_model
-    from .simulate.signals import offsets
 
     n = get_model(sc.arm).arm.n
     _, width = offsets(n)

@@ -1,6 +1,6 @@
 """Figures of a scenario run: equivalents of the paper's Figs. 4-10, and actuator signals.
 
-Every function takes the results Dataset of :mod:`hydroftc.simulate` (coords ``variant``,
+Every function takes the results Dataset of `hydroftc.simulate` (coords ``variant``,
 ``time`` [s], ``joint``, ``axis``; angles in rad, forces in N, pressures in Pa) and returns
 a :class:`matplotlib.figure.Figure` built with the object API (no pyplot, so no GUI
 backend is touched and nothing is kept alive by pyplot). Line names and styles follow the

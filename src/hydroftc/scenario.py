@@ -26,6 +26,7 @@ from pydantic import (
     model_validator,
 )
 
+from .control.trajectories import evaluate, reference_channels
 from .model.machines import ArmSpec, UrdfArmSpec
 
 __all__ = ["Scenario", "ScenarioError", "arm_model", "check", "check_indices", "fault_joint",
@@ -600,11 +601,7 @@ def check(sc: Scenario) -> None:
     check_indices(sc, n)
     _check_limits(sc)
     if sc.trajectory.mode == "joint":
-        from .simulate.runner import reference_channels
-
-        table = reference_channels(sc, n)
-        from .control.trajectories import evaluate
-
+        table = reference_channels(sc.trajectory)
         ts = np.linspace(0.0, sc.time.t_end, 2001)
         for j, ch in enumerate(table):
             q = evaluate(ch, ts)[:, 0]
@@ -614,10 +611,7 @@ def check(sc: Scenario) -> None:
                     f"trajectory.joint.{j}: leaves the joint range "
                     f"[{np.rad2deg(spec.q_min):.1f}, {np.rad2deg(spec.q_max):.1f}] deg")
     else:
-        from .control.trajectories import evaluate
-        from .simulate.runner import reference_channels
-
-        chans = reference_channels(sc, n)
+        chans = reference_channels(sc.trajectory)
         ts = np.linspace(0.0, sc.time.t_end, 2001)
         X = np.stack([evaluate(chans[k], ts)[:, 0] for k in range(3)], axis=1)
         if sc.environment.enabled:  # the wall stops the end effector at its surface

@@ -343,8 +343,8 @@ def run_point(scenario_json: str, save_traces: bool = False) -> dict[str, Any]:
     """
     t0 = time.perf_counter()
     from .analysis.metrics import compute_metrics
+    from .engine.runner import simulate
     from .scenario import parse_scenario
-    from .simulate.runner import simulate
 
     try:
         sc = parse_scenario(json.loads(scenario_json))

@@ -435,18 +435,19 @@ def scenario_path(sc, n_samples: int = 241):
 
     Joint mode: the desired joint path and its derivatives. Task mode: the desired
     end-effector path solved by damped least squares from `initial_pose` (as
-    `hydroftc.cli.analysis_inputs`), projected onto the wall where the path goes through it
+    `hydroftc.analysis.scenario_inputs.analysis_inputs`), projected onto the wall where the path goes through it
     and pushed into it by ``|F_d| / K_e``; ``q', q''`` by differences of the samples; the
     contact force ``K_e pen n``.
     """
-    from hydroftc.control.trajectories import evaluate
+    from hydroftc.control.ik import solve_ik
+    from hydroftc.control.trajectories import evaluate, reference_channels
+    from hydroftc.engine.runner import initial_pose
     from hydroftc.scenario import arm_model
-    from hydroftc.simulate.runner import initial_pose, reference_channels
 
     model = arm_model(sc)
     arm = model.arm
     n = arm.n
-    chans = reference_channels(sc, n)
+    chans = reference_channels(sc.trajectory)
     ts = np.linspace(0.0, sc.time.t_end, n_samples)
     env = sc.environment
     wall = bool(env.enabled)
@@ -473,9 +474,7 @@ def scenario_path(sc, n_samples: int = 241):
             pen = float(np.linalg.norm(Fd[s])) / Ke if Ke > 0 else 0.0
             Xs = Xs + (env.offset_m - Xs @ nrm - pen) * nrm
             force[s] = Ke * pen * nrm
-        for _ in range(50):
-            J = arm.jacobian(qk)
-            qk = qk + np.linalg.solve(J.T @ J + 1e-8 * np.eye(n), J.T @ (Xs - arm.fk(qk)))
+        qk = solve_ik(arm, Xs, qk)
         qs.append(qk.copy())
     q = np.array(qs)
     qd = np.gradient(q, ts, axis=0)

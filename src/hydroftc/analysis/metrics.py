@@ -1,6 +1,6 @@
 """Performance metrics of a simulated scenario: the ``metrics.json`` contract.
 
-:func:`compute_metrics` turns the results Dataset of :mod:`hydroftc.simulate` (dims
+:func:`compute_metrics` turns the results Dataset of `hydroftc.simulate` (dims
 ``variant``, ``time``, ``joint``, ``axis``; angles in rad, forces in N) into the plain-JSON
 dictionary that ARCHITECTURE.md fixes, plus extra keys; :func:`summary_table` prints it.
 

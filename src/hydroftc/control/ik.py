@@ -24,7 +24,23 @@ from ..model.arm import (
     nb_kinematics,
 )
 
-__all__ = ["nb_ik_step", "planar_2link_ik"]
+__all__ = ["nb_ik_step", "planar_2link_ik", "solve_ik"]
+
+
+def solve_ik(arm, X, q0, *, iters: int = 100, tol: float = 1e-12,
+             damping: float = 1e-8) -> np.ndarray:
+    """Joint angles (n,) rad that put the end effector of ``arm`` (`hydroftc.model.arm.Arm`)
+    at X (3,) m: damped least squares from q0, the same iteration as `nb_ik_step` (here for
+    initial poses and analysis, outside the kernel). The residual is left to the caller."""
+    q = np.array(q0, dtype=float)
+    eye = damping * np.eye(q.shape[0])
+    for _ in range(iters):
+        e = np.asarray(X, dtype=float) - arm.fk(q)
+        if np.linalg.norm(e) < tol:
+            break
+        J = arm.jacobian(q)
+        q = q + np.linalg.solve(J.T @ J + eye, J.T @ e)
+    return q
 
 
 def planar_2link_ik(x: float, z: float, l1: float, l2: float, elbow_up: bool = True):

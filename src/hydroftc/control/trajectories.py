@@ -29,6 +29,7 @@ __all__ = [
     "piecewise_constant",
     "quintic_point_to_point",
     "ramp",
+    "reference_channels",
     "sinusoid",
     "stack_channels",
 ]
@@ -135,3 +136,35 @@ def evaluate(channel: Channel, t) -> np.ndarray:
     table, counts = stack_channels([channel])
     ts = np.atleast_1d(np.asarray(t, dtype=float))
     return np.array([nb_eval(table, counts, 0, float(ti)) for ti in ts])
+
+
+def reference_channels(tr) -> list[np.ndarray]:
+    """The channels of a scenario's ``trajectory`` section (`hydroftc.scenario.Trajectory`):
+    joint mode one per joint angle (rad); task mode X_d (3, m) then F_d (3, N)."""
+    chans = []
+    if tr.mode == "joint":
+        for j in tr.joint:
+            d = np.deg2rad
+            if j.kind == "sinusoid":
+                chans.append(sinusoid(d(j.offset_deg), d(j.amplitude_deg),
+                                      2 * np.pi * j.frequency_hz, d(j.phase_deg)))
+            elif j.kind == "constant":
+                chans.append(constant(d(j.offset_deg)))
+            else:
+                f = quintic_point_to_point if j.kind == "quintic" else cubic_point_to_point
+                chans.append(f(d(j.offset_deg), d(j.end_deg), j.duration_s, j.start_s))
+        return chans
+    task = tr.task
+    end = task.end_m if task.end_m is not None else task.start_m
+    for k in range(3):
+        if task.kind == "constant":
+            chans.append(constant(task.start_m[k]))
+        else:
+            f = quintic_point_to_point if task.kind == "quintic" else cubic_point_to_point
+            chans.append(f(task.start_m[k], end[k], task.duration_s))
+    for k in range(3):
+        if "xyz"[k] == tr.force.axis:
+            chans.append(piecewise_constant(tr.force.times_s, tr.force.values_N))
+        else:
+            chans.append(constant(0.0))
+    return chans

@@ -1,6 +1,6 @@
 """The engine: the physics on flat arrays, and straight-line code generated from it per arm.
 
-Modules (issue 10; `hydroftc.simulate` will move here):
+Modules:
 
 * `layout`: ``p = pack_params(arm, actuators, wall)`` (float64 parameters; header of sizes and
   block offsets, then link rows, active joints, damping, actuator table, wall, base, gravity)
@@ -18,7 +18,7 @@ Modules (issue 10; `hydroftc.simulate` will move here):
   of ``p``; e.g. ``mod.rk4_step(p, w, x, u, dt)``. Values that sweeps vary stay run-time
   reads of ``p``: one module serves a Monte Carlo over masses or leakage.
 
-The closed loop (`hydroftc.simulate.kernel`) calls these functions by their global names;
+The closed loop (`hydroftc.engine.kernel`) calls these functions by their global names;
 ``codegen.generated_kernel(p, p_m)`` writes a module with the generated physics followed by
 a copy of that kernel, so numba caches the whole loop per arm structure on disk (passing
 the generated dispatchers as arguments instead defeats numba's cache: the loop would

@@ -526,7 +526,7 @@ def matches(mod: types.ModuleType, p: np.ndarray) -> bool:
     return mod.STRUCTURE == structure_key(p)
 
 
-# ---- generated kernels: the closed loop of hydroftc.simulate.kernel over generated physics --
+# ---- generated kernels: the closed loop of hydroftc.engine.kernel over generated physics --
 KERNEL_PHYSICS_BEGIN = "# ---- generic physics (a generated kernel replaces this block"
 KERNEL_PHYSICS_END = "# ---- end of generic physics ----"
 
@@ -545,9 +545,9 @@ def _package_hash() -> str:
 
 def kernel_source(p: np.ndarray) -> str:
     """Source of the generated kernel module for the structure of ``p``: the straight-line
-    physics of `generate_source`, then the text of `hydroftc.simulate.kernel` without its
+    physics of `generate_source`, then the text of `hydroftc.engine.kernel` without its
     block of generic physics imports, so its stages call the functions above."""
-    from ..simulate import kernel
+    from . import kernel
 
     text = Path(kernel.__file__).read_text()
     a = text.index(KERNEL_PHYSICS_BEGIN)
@@ -555,21 +555,21 @@ def kernel_source(p: np.ndarray) -> str:
     body = text[:a] + "# (generic physics imports dropped: the generated functions above serve)" \
         + text[b:]
     body = body.replace("from __future__ import annotations\n", "")
-    return (generate_source(p) + "\n\n# ==== the kernel: a copy of hydroftc/simulate/kernel.py "
+    return (generate_source(p) + "\n\n# ==== the kernel: a copy of hydroftc/engine/kernel.py "
             "(edit that file, never this one) ====\n" + body)
 
 
 def generated_kernel(p: np.ndarray, p_m: np.ndarray | None = None) -> types.ModuleType:
     """A module with the closed-loop kernel (``run_loop`` and the stages of
-    `hydroftc.simulate.kernel`) compiled over the physics generated for the structure of
+    `hydroftc.engine.kernel`) compiled over the physics generated for the structure of
     the plant parameters ``p``; written to `cache_dir` and compiled with ``cache=True``.
 
     ``p_m`` (the nominal model's parameters) must have the same structure (the model and the
     plant differ in values only: masses, leakage, bulk modulus, wall); otherwise the generic
-    module `hydroftc.simulate.kernel` itself is returned (same functions, generic physics).
+    module `hydroftc.engine.kernel` itself is returned (same functions, generic physics).
     """
     if p_m is not None and structure_key(p_m) != structure_key(p):
-        from ..simulate import kernel
+        from . import kernel
 
         return kernel
     key = hashlib.sha256((repr(structure_key(p)) + _physics_hash() + _package_hash()

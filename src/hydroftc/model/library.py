@@ -33,7 +33,7 @@ joint friction         0                    paper: none
 
 Initial pressures: the runner starts each joint at the chamber pressures that hold the
 initial pose against gravity with ``P1 + P2 = P_s + P_t`` (a balanced valve), see
-`hydroftc.simulate.runner`.
+`hydroftc.engine.runner`.
 """
 
 from __future__ import annotations

@@ -23,13 +23,10 @@ import numpy as np
 import xarray as xr
 
 from ..control.fbsmc import X3D_DOT_METHODS, FbsmcGains
+from ..control.ik import solve_ik
 from ..control.impedance import ImpedanceGains
 from ..control.trajectories import (
-    constant,
-    cubic_point_to_point,
-    piecewise_constant,
-    quintic_point_to_point,
-    sinusoid,
+    reference_channels,
     stack_channels,
 )
 from ..engine import codegen
@@ -59,42 +56,10 @@ from ..scenario import (
 from . import kernel as K
 from . import signals as S
 
-__all__ = ["SimulationSetup", "build_setup", "initial_pose", "initial_state", "reference_channels", "run_variant", "simulate", "to_dataset"]
+__all__ = ["SimulationSetup", "build_setup", "initial_pose", "initial_state", "run_variant", "simulate", "to_dataset"]
 
 AXES = ("x", "y", "z")
 KERNELS = ("generated", "generic")
-
-
-def reference_channels(sc: Scenario, n: int) -> list[np.ndarray]:
-    """Trajectory channels: joint mode n joint angles (rad); task mode X_d (3) then F_d (3)."""
-    tr = sc.trajectory
-    chans = []
-    if tr.mode == "joint":
-        for j in tr.joint:
-            d = np.deg2rad
-            if j.kind == "sinusoid":
-                chans.append(sinusoid(d(j.offset_deg), d(j.amplitude_deg),
-                                      2 * np.pi * j.frequency_hz, d(j.phase_deg)))
-            elif j.kind == "constant":
-                chans.append(constant(d(j.offset_deg)))
-            else:
-                f = quintic_point_to_point if j.kind == "quintic" else cubic_point_to_point
-                chans.append(f(d(j.offset_deg), d(j.end_deg), j.duration_s, j.start_s))
-        return chans
-    task = tr.task
-    end = task.end_m if task.end_m is not None else task.start_m
-    for k in range(3):
-        if task.kind == "constant":
-            chans.append(constant(task.start_m[k]))
-        else:
-            f = quintic_point_to_point if task.kind == "quintic" else cubic_point_to_point
-            chans.append(f(task.start_m[k], end[k], task.duration_s))
-    for k in range(3):
-        if AXES[k] == tr.force.axis:
-            chans.append(piecewise_constant(tr.force.times_s, tr.force.values_N))
-        else:
-            chans.append(constant(0.0))
-    return chans
 
 
 def _fault_table(sc: Scenario, joint_names: tuple[str, ...]) -> np.ndarray:
@@ -180,12 +145,7 @@ def initial_pose(sc: Scenario, model: RobotModel, chans) -> np.ndarray:
 
     X0 = np.array([evaluate(chans[k], 0.0)[0, 0] for k in range(3)])
     q = np.array([0.5 * (a.q_min + a.q_max) for a in model.actuators])
-    for _ in range(100):  # damped least squares from the middle of the joint ranges
-        e = X0 - model.arm.fk(q)
-        if np.linalg.norm(e) < 1e-12:
-            break
-        J = model.arm.jacobian(q)
-        q = q + np.linalg.solve(J.T @ J + 1e-8 * np.eye(n), J.T @ e)
+    q = solve_ik(model.arm, X0, q)  # from the middle of the joint ranges
     if np.linalg.norm(X0 - model.arm.fk(q)) > 1e-8:
         raise ScenarioError(f"trajectory.task.start_m: {X0.tolist()} m is out of reach")
     return q
@@ -224,7 +184,7 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
     t = sc.time
     n_steps = int(round(t.t_end / t.dt))
     h = t.dt * t.ctrl_every
-    chans = reference_channels(sc, n)
+    chans = reference_channels(sc.trajectory)
     traj, counts = stack_channels(chans)
     q0 = initial_pose(sc, model, chans)
     x0 = initial_state(plant, q0)

@@ -50,6 +50,7 @@ from hydroftc.control.ik import nb_ik_step
 from hydroftc.control.impedance import nb_impedance_step
 from hydroftc.control.trajectories import nb_eval
 from hydroftc.engine import physics as _physics
+from hydroftc.engine import signals as S
 from hydroftc.engine.layout import P_HYD, P_WALL, W_F, W_FLAG, W_J, W_X
 from hydroftc.engine.physics import _saturate, geometry, valve_x3_rate, x3_terms
 from hydroftc.engine.status import Status
@@ -60,7 +61,6 @@ from hydroftc.estimation.levant import nb_levant_step_gains
 from hydroftc.faults import nb_fault_values, nb_normal, nb_reading_fault
 from hydroftc.model.environment import E_KE, E_NX, E_NY, E_NZ, E_OFFSET, E_ON
 from hydroftc.model.hydraulics import H_A1, H_A2, H_PMAX, H_PMIN, H_QMAX, H_QMIN, H_UMAX, N_H
-from hydroftc.simulate import signals as S
 
 # ---- generic physics (a generated kernel replaces this block with its own functions) ----
 controller_terms = _physics.controller_terms
