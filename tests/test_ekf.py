@@ -19,13 +19,10 @@ Measured (encoder noise 1e-4 rad, default `EkfGains`, this file's seeds):
 import numpy as np
 import pytest
 
-from hydroftc.estimation.ekf import (
-    EkfGains,
-    make_ekf,
-    nb_ekf_step,
-    reset,
-    run_offline,
-)
+from hydroftc.engine.kernel import ekf_step
+from hydroftc.engine.offline import model_arrays
+from hydroftc.engine.offline import run_ekf_offline as run_offline
+from hydroftc.estimation.ekf import EkfGains, make_ekf, reset
 from hydroftc.model.arm import SerialArm
 from hydroftc.model.library import paper_3dof
 
@@ -216,16 +213,16 @@ def test_jacobian_matches_numpy_forward_dynamics():
     `SerialArm.forward_dynamics` (and ``a0`` against forward_dynamics itself)."""
     arm = paper_3dof().arm
     n = arm.n
-    params, state = make_ekf(EkfGains(), SIGMA_ENC, H, n, arm.data)
+    params, state = make_ekf(EkfGains(), SIGMA_ENC, H, n, arm.joint_damping())
     q = np.array([0.7, -0.4])
     qd = np.array([0.3, -1.1])
     tau = np.array([12.0, 3.0])
     ext = np.array([0.5, -0.2])
     reset(state, q, qd, 0.01)
-    wk = arm.work()
-    assert nb_ekf_step(params, state, arm.data, wk, q, tau, ext)
+    p, w = model_arrays(arm)
+    assert ekf_step(params, state, p, w, q, tau, ext)
     x_post = state.x.copy()
-    assert nb_ekf_step(params, state, arm.data, wk, q, tau, ext)  # predicts from x_post
+    assert ekf_step(params, state, p, w, q, tau, ext)  # predicts from x_post
     qh, vh = x_post[:n], x_post[n:2 * n]
     u = tau + ext
     np.testing.assert_allclose(state.a0, arm.forward_dynamics(qh, vh, u), rtol=1e-10,
@@ -273,12 +270,12 @@ def test_bad_jacobian_every(bad):
 def test_make_ekf_and_reset_validate():
     arm = paper_3dof().arm
     with pytest.raises(ValueError, match="sigma_enc"):
-        make_ekf(EkfGains(), -1.0, H, 2, arm.data)
+        make_ekf(EkfGains(), -1.0, H, 2, arm.joint_damping())
     with pytest.raises(ValueError, match="h"):
-        make_ekf(EkfGains(), 0.0, 0.0, 2, arm.data)
+        make_ekf(EkfGains(), 0.0, 0.0, 2, arm.joint_damping())
     with pytest.raises(ValueError, match="n"):
-        make_ekf(EkfGains(), 0.0, H, 3, arm.data)
-    params, state = make_ekf(EkfGains(), 0.0, H, 2, arm.data)
+        make_ekf(EkfGains(), 0.0, H, 3, arm.joint_damping())
+    params, state = make_ekf(EkfGains(), 0.0, H, 2, arm.joint_damping())
     with pytest.raises(ValueError, match="p_fault"):
         reset(state, [0.1, 0.2], [0.0, 0.0], 0.0)
     reset(state, [0.1, 0.2], None, np.deg2rad(20.0) ** 2, correlated=True)

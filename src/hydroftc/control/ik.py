@@ -6,8 +6,12 @@ the previous solution,
     dq = (J^T J + mu^2 I)^-1 J^T (X_ref - fk(q)),
 
 then ``qd_ref = J# X_ref'`` and ``qdd_ref = J# (X_ref'' - Jdot qd_ref)`` with the same damped
-pseudo-inverse ``J#``. A target the arm cannot reach leaves a residual: the kernel stops the
-run with status ``ik_failed`` and the scenario check rejects unreachable paths before running.
+pseudo-inverse ``J#``. The iteration in the closed loop is the kernel's stage `_ik`
+(`hydroftc.engine.kernel`: it evaluates fk, J and Jdot qd with the engine's functions of the
+nominal model, the generated straight-line ones in a generated kernel); this module holds
+its damped solve `nb_dls_solve`. A target the arm cannot reach leaves a residual: the
+kernel stops the run with status ``ik_failed`` and the scenario check rejects unreachable
+paths before running.
 The planar two-link closed form (`planar_2link_ik`) serves for initial poses and tests.
 """
 
@@ -16,22 +20,16 @@ from __future__ import annotations
 import numpy as np
 
 from .._jit import jit
-from ..model.arm import (
-    nb_cholesky_solve,
-    nb_fk,
-    nb_jacobian,
-    nb_jacobian_dot_qd,
-    nb_kinematics,
-)
+from .._linalg import cholesky_solve
 
-__all__ = ["nb_ik_step", "planar_2link_ik", "solve_ik"]
+__all__ = ["nb_dls_solve", "planar_2link_ik", "solve_ik"]
 
 
 def solve_ik(arm, X, q0, *, iters: int = 100, tol: float = 1e-12,
              damping: float = 1e-8) -> np.ndarray:
     """Joint angles (n,) rad that put the end effector of ``arm`` (`hydroftc.model.arm.Arm`)
-    at X (3,) m: damped least squares from q0, the same iteration as `nb_ik_step` (here for
-    initial poses and analysis, outside the kernel). The residual is left to the caller."""
+    at X (3,) m: damped least squares from q0, the same iteration as the kernel's `_ik`
+    (here for initial poses and analysis, outside the kernel). The residual is left to the caller."""
     q = np.array(q0, dtype=float)
     eye = damping * np.eye(q.shape[0])
     for _ in range(iters):
@@ -54,51 +52,22 @@ def planar_2link_ik(x: float, z: float, l1: float, l2: float, elbow_up: bool = T
 
 
 @jit
-def _dls_solve(J, v, mu, A, L, b, out):
-    n = J.shape[1]
+def nb_dls_solve(J, v, mu, A, L, b, out):
+    """The damped least-squares step ``out = (J^T J + mu^2 I)^-1 J^T v`` (n,).
+
+    J: the 3 x n position Jacobian flattened row-major (3n,), e.g. the J block of the
+    engine's work array; v (3,); A, L (n, n) and b (n,) scratch. Returns False when the
+    normal matrix is not positive definite (out untouched then).
+    """
+    n = b.shape[0]
     for i in range(n):
         s = 0.0
         for r in range(3):
-            s += J[r, i] * v[r]
+            s += J[r * n + i] * v[r]
         b[i] = s
         for j in range(n):
             s = 0.0
             for r in range(3):
-                s += J[r, i] * J[r, j]
+                s += J[r * n + i] * J[r * n + j]
             A[i, j] = s + (mu * mu if i == j else 0.0)
-    return nb_cholesky_solve(A, b, out, L)
-
-
-@jit
-def nb_ik_step(arm, wk, X, Xd, Xdd, q, qd, qdd, mu, max_iter, tol, J, A, L, b, dq, e):
-    """Solve for q (in/out, warm start), then qd, qdd. Returns the final residual norm (m)."""
-    n = q.shape[0]
-    res = 0.0
-    for _ in range(max_iter):
-        nb_kinematics(arm, q, wk)
-        nb_fk(arm, wk, e)
-        res = 0.0
-        for r in range(3):
-            e[r] = X[r] - e[r]
-            res += e[r] * e[r]
-        res = np.sqrt(res)
-        if res < tol:
-            break
-        nb_jacobian(arm, wk, J)
-        _dls_solve(J, e, mu, A, L, b, dq)
-        for i in range(n):
-            q[i] += dq[i]
-    nb_kinematics(arm, q, wk)
-    nb_fk(arm, wk, e)
-    res = 0.0
-    for r in range(3):
-        res += (X[r] - e[r]) ** 2
-    res = np.sqrt(res)
-    nb_jacobian(arm, wk, J)
-    _dls_solve(J, Xd, mu, A, L, b, qd)
-    nb_jacobian_dot_qd(arm, wk, qd, e)
-    for r in range(3):
-        e[r] = Xdd[r] - e[r]
-    nb_jacobian(arm, wk, J)
-    _dls_solve(J, e, mu, A, L, b, qdd)
-    return res
+    return cholesky_solve(A, b, out, L)

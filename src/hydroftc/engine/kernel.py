@@ -6,8 +6,8 @@ steps): `_references`; `_sense` (sensors (9) with faults and noise); `_actuator_
 Remark 1), the model state of (13) (`_oracle_state` or `_model_state`), `_eso_model` and
 `_model_force_at_estimate` for the robust ESO (13)/(38) (`nb_eso_step`), `_jump_hold` or
 `_ekf`; `_select` (the estimator that feeds the loop) and the detector flags;
-`_reconfigure` (the switch of Fig. 2); `_outer_loop` (PB-IC (2)-(3) and inverse
-kinematics, task mode); `_inner_controller` (FBSMC (27)-(31)) and the leakage ESO. Per
+`_reconfigure` (the switch of Fig. 2); `_outer_loop` (PB-IC (2)-(3) and the inverse
+kinematics `_ik`, task mode); `_inner_controller` (FBSMC (27)-(31)) and the leakage ESO. Per
 plant step: `_save_row` (decimated), `_plant_step` (RK4 of the plant with the valve input
 held), `_check_state` (physical bounds).
 
@@ -17,8 +17,12 @@ flat arrays: ``inp.p`` / ``buf.wp`` (plant parameters and work) and ``inp.p_m`` 
 `hydroftc.engine.codegen.generated_kernel` copies it into a module after the straight-line
 physics of an arm structure, dropping the block of generic physics imports marked below, so
 the same stages call the specialised functions (``rk4_step``, ``plant_outputs``,
-``controller_terms``, ``model_acceleration``, ``kinematics``, ``fk``, ``jacobian``). Compiled
-as it stands, this module is the generic engine path (any arm, no code generation).
+``controller_terms``, ``model_acceleration``, ``kinematics``, ``fk``, ``jacobian``,
+``jacobian_dot_qd``, ``mass_matrix``, ``bias``). Every model evaluation of the estimators
+and the controller is a stage of this file for that reason: the inverse kinematics `_ik`
+and the EKF's model `_ekf_model` (the filter's algebra stays in `hydroftc.estimation.ekf`,
+like the ESO's and the detector's). Compiled as it stands, this module is the generic
+engine path (any arm, no code generation).
 
 Layouts. ``buf.sig`` (N_SIG, n) holds the controller's per-joint signals of the last control
 step (rows `SIG_*`, saved with the plant state), ``buf.ax`` (N_AX, 3) its 3-vectors (rows
@@ -45,17 +49,18 @@ from typing import NamedTuple
 import numpy as np
 
 from hydroftc._jit import jit
+from hydroftc._linalg import cholesky_apply, cholesky_factor
 from hydroftc.control.fbsmc import nb_sign
-from hydroftc.control.ik import nb_ik_step
+from hydroftc.control.ik import nb_dls_solve
 from hydroftc.control.impedance import nb_impedance_step
 from hydroftc.control.trajectories import nb_eval
 from hydroftc.engine import physics as _physics
 from hydroftc.engine import signals as S
-from hydroftc.engine.layout import P_HYD, P_WALL, W_F, W_FLAG, W_J, W_X
+from hydroftc.engine.layout import P_HYD, P_WALL, W_F, W_FLAG, W_H, W_J, W_M, W_X
 from hydroftc.engine.physics import _saturate, geometry, valve_x3_rate, x3_terms
 from hydroftc.engine.status import Status
 from hydroftc.estimation.detector import nb_detector_step, nb_jump_hold_step
-from hydroftc.estimation.ekf import nb_ekf_step
+from hydroftc.estimation.ekf import nb_ekf_begin, nb_ekf_step
 from hydroftc.estimation.eso import nb_eso_step, nb_leakage_step
 from hydroftc.estimation.levant import nb_levant_step_gains
 from hydroftc.faults import nb_fault_values, nb_normal, nb_reading_fault
@@ -63,10 +68,13 @@ from hydroftc.model.environment import E_KE, E_NX, E_NY, E_NZ, E_OFFSET, E_ON
 from hydroftc.model.hydraulics import H_A1, H_A2, H_PMAX, H_PMIN, H_QMAX, H_QMIN, H_UMAX, N_H
 
 # ---- generic physics (a generated kernel replaces this block with its own functions) ----
+bias = _physics.bias
 controller_terms = _physics.controller_terms
 fk = _physics.fk
 jacobian = _physics.jacobian
+jacobian_dot_qd = _physics.jacobian_dot_qd
 kinematics = _physics.kinematics
+mass_matrix = _physics.mass_matrix
 model_acceleration = _physics.model_acceleration
 plant_outputs = _physics.plant_outputs
 rk4_step = _physics.rk4_step
@@ -142,7 +150,6 @@ class SenseBuffers(NamedTuple):
 class KernelInput(NamedTuple):
     p: np.ndarray  # plant parameters (hydroftc.engine.layout.pack_params)
     p_m: np.ndarray  # nominal-model parameters (observers, controller, IK)
-    arm_m: tuple  # ArmData of the nominal model (EKF and IK)
     traj: np.ndarray
     traj_counts: np.ndarray
     eso: tuple  # EsoDiscrete
@@ -171,10 +178,7 @@ class KernelBuffers(NamedTuple):
     imp_st: np.ndarray  # (9,) impedance filter
     det_st: tuple  # DetectorState
     ekf_st: tuple  # EkfState (reset by the runner)
-    wk_ik: tuple  # ArmWork for inverse kinematics
-    wk_ekf: tuple  # ArmWork for the EKF
-    ik_J: np.ndarray  # (3, n) IK scratch
-    ik_A: np.ndarray  # (n, n)
+    ik_A: np.ndarray  # (n, n) IK scratch
     ik_L: np.ndarray  # (n, n)
     mem: np.ndarray  # (N_MEM, n) controller memory
     sig: np.ndarray  # (N_SIG, n) signals of the last control step
@@ -403,7 +407,92 @@ def _jump_hold(det, det_st, p_m, wm, sig, ax, scr, scr3, zf2):
 
 
 @jit
-def _ekf(ekf, ekf_st, arm_m, wk_ekf, p_m, wm, sig, ax, scr, zf2):
+def _ekf_model(ekf, ekf_st, p_m, wm, full):
+    """The EKF's model (estimation/ekf.py) on the nominal model: ``a0 = a(x_q, x_qd, u)``
+    with ``u = ekf_st.u_prev`` and, if ``full``, the central differences ``da/dq``, ``da/dqd``
+    (into ``ekf_st``). 2n + 1 kinematics / mass-matrix / Cholesky evaluations (q
+    perturbations); the qd perturbations reuse the nominal configuration's factor. Returns
+    False if a mass matrix is not positive definite."""
+    n = ekf_st.u_prev.shape[0]
+    eps = ekf.fd[0]
+    inv2 = 0.5 / eps
+    x_hat = ekf_st.x
+    u = ekf_st.u_prev
+    qb = ekf_st.qb
+    qdb = ekf_st.qdb
+    Mm = ekf_st.M
+    LM = ekf_st.LM
+    rhs = ekf_st.rhs
+    acc = ekf_st.acc
+    a0 = ekf_st.a0
+    dadq = ekf_st.dadq
+    dadqd = ekf_st.dadqd
+    damp = ekf.damp
+    oM = int(p_m[W_M])
+    oh = int(p_m[W_H])
+    ok = True
+    n_pos = 2 * n + 1 if full else 1
+    for k in range(n_pos):
+        jq = (k - 1) // 2  # perturbed joint (k >= 1)
+        sq = 1.0 if (k % 2 == 1) else -1.0
+        for i in range(n):
+            qb[i] = x_hat[i]
+        if k >= 1:
+            qb[jq] += sq * eps
+        kinematics(p_m, wm, qb)
+        mass_matrix(p_m, wm)
+        for i in range(n):
+            for j in range(n):
+                Mm[i, j] = wm[oM + i * n + j]
+        if not cholesky_factor(Mm, LM):
+            ok = False
+            break
+        n_vel = 2 * n + 1 if (k == 0 and full) else 1
+        for m in range(n_vel):
+            jv = (m - 1) // 2
+            sv = 1.0 if (m % 2 == 1) else -1.0
+            for i in range(n):
+                qdb[i] = x_hat[n + i]
+            if m >= 1:
+                qdb[jv] += sv * eps
+            bias(p_m, wm, qdb)
+            for i in range(n):
+                rhs[i] = u[i] - wm[oh + i] - damp[i] * qdb[i]
+            cholesky_apply(LM, rhs, acc)
+            if k == 0:
+                if m == 0:
+                    for i in range(n):
+                        a0[i] = acc[i]
+                elif sv > 0.0:
+                    for i in range(n):
+                        dadqd[i, jv] = acc[i]
+                else:
+                    for i in range(n):
+                        dadqd[i, jv] = (dadqd[i, jv] - acc[i]) * inv2
+            elif sq > 0.0:
+                for i in range(n):
+                    dadq[i, jq] = acc[i]
+            else:
+                for i in range(n):
+                    dadq[i, jq] = (dadq[i, jq] - acc[i]) * inv2
+    return ok
+
+
+@jit
+def ekf_step(ekf, ekf_st, p_m, wm, y, tau_meas, tau_ext):
+    """One step of the gravity EKF (`hydroftc.estimation.ekf`) with its model evaluated on
+    the nominal model ``(p_m, wm)`` (`_ekf_model`): y, tau_meas, tau_ext (n,). Returns
+    False when a mass matrix or the innovation covariance was not positive definite. Also
+    the offline re-run's step (`hydroftc.engine.offline`)."""
+    mode = nb_ekf_begin(ekf, ekf_st)
+    ok = True
+    if mode != 0:
+        ok = _ekf_model(ekf, ekf_st, p_m, wm, mode == 1)
+    return nb_ekf_step(ekf, ekf_st, mode, ok, y, tau_meas, tau_ext)
+
+
+@jit
+def _ekf(ekf, ekf_st, p_m, wm, sig, ax, scr, zf2):
     """The project's gravity-referenced EKF (estimation/ekf.py), with the joint torques
     ``J_a x3`` of the pressure sensors and ``J^T (f_m - xf2_hat)`` at its angle estimate.
     Returns a `Status` code."""
@@ -425,7 +514,7 @@ def _ekf(ekf, ekf_st, arm_m, wk_ekf, p_m, wm, sig, ax, scr, zf2):
         for k in range(3):
             v += wm[oj + k * n + j] * (fm[k] - zf2[k])
         tau_ext[j] = v
-    if not nb_ekf_step(ekf, ekf_st, arm_m, wk_ekf, sig[SIG_Y], tau_meas, tau_ext):
+    if not ekf_step(ekf, ekf_st, p_m, wm, sig[SIG_Y], tau_meas, tau_ext):
         return ST_MASS
     return ST_OK
 
@@ -472,8 +561,47 @@ def _reconfigure(cfg, estimator, sig, ax, zf2, q_c, qd_c):
 
 
 @jit
-def _outer_loop(imp, imp_st, arm_m, wk_ik, cfg, st, h, sig, ax, mem, scr, scr3, ik_J, ik_A,
-                ik_L):
+def _ik(p_m, wm, X, Xd, Xdd, q, qd, qdd, mu, max_iter, tol, A, L, b, dq, e):
+    """Inverse kinematics of the nominal model (`hydroftc.control.ik`): damped Newton
+    iterations for q (n,) (in/out, warm start) to reach X (3,) m, then qd = J# Xd and
+    qdd = J# (Xdd - Jdot qd). Uses fk, J and Jdot qd of the engine on ``wm``; A, L (n, n),
+    b, dq (n,), e (3,) scratch. Returns the final residual norm (m)."""
+    n = q.shape[0]
+    ox = int(p_m[W_X])
+    oj = int(p_m[W_J])
+    J = wm[oj:oj + 3 * n]
+    res = 0.0
+    for _ in range(max_iter):
+        kinematics(p_m, wm, q)
+        fk(p_m, wm)
+        res = 0.0
+        for r in range(3):
+            e[r] = X[r] - wm[ox + r]
+            res += e[r] * e[r]
+        res = np.sqrt(res)
+        if res < tol:
+            break
+        jacobian(p_m, wm)
+        nb_dls_solve(J, e, mu, A, L, b, dq)
+        for i in range(n):
+            q[i] += dq[i]
+    kinematics(p_m, wm, q)
+    fk(p_m, wm)
+    res = 0.0
+    for r in range(3):
+        res += (X[r] - wm[ox + r]) ** 2
+    res = np.sqrt(res)
+    jacobian(p_m, wm)
+    nb_dls_solve(J, Xd, mu, A, L, b, qd)
+    jacobian_dot_qd(p_m, wm, qd, e)  # leaves the frames and J as they are
+    for r in range(3):
+        e[r] = Xdd[r] - e[r]
+    nb_dls_solve(J, e, mu, A, L, b, qdd)
+    return res
+
+
+@jit
+def _outer_loop(imp, imp_st, p_m, wm, cfg, st, h, sig, ax, mem, scr, scr3, ik_A, ik_L):
     """Task mode: PB-IC (2)-(3) shapes the reference X_ref, IK gives x1d, x2d, x2d' (rows
     of sig). Returns a `Status` code (IK when the target is out of reach)."""
     imp_acc = scr3[SCR3_IMP_ACC]
@@ -483,10 +611,9 @@ def _outer_loop(imp, imp_st, arm_m, wk_ik, cfg, st, h, sig, ax, mem, scr, scr3, 
         ax[AX_DXREF, k] += imp_st[3 + k]
         ax[AX_DDXREF, k] += imp_acc[k]
     q_ref = mem[MEM_Q_REF]
-    res = nb_ik_step(arm_m, wk_ik, ax[AX_XREF], ax[AX_DXREF], ax[AX_DDXREF], q_ref,
-                     sig[SIG_X2D], sig[SIG_DX2D], st[R_IK_MU], cfg[C_IK_ITERS],
-                     st[R_IK_TOL], ik_J, ik_A, ik_L, scr[SCR_TMP], scr[SCR_ACC],
-                     scr3[SCR3_IK_E])
+    res = _ik(p_m, wm, ax[AX_XREF], ax[AX_DXREF], ax[AX_DDXREF], q_ref, sig[SIG_X2D],
+              sig[SIG_DX2D], st[R_IK_MU], cfg[C_IK_ITERS], st[R_IK_TOL], ik_A, ik_L,
+              scr[SCR_TMP], scr[SCR_ACC], scr3[SCR3_IK_E])
     if not res < 1e3 * st[R_IK_TOL] + 1e-6:
         return ST_IK
     for j in range(q_ref.shape[0]):
@@ -671,7 +798,6 @@ def run_loop(inp, buf, step0, step1, row0):
     ms = cfg[C_MODEL_STATE]
     # parameters of the nominal model, the estimators and the controllers
     p_m = inp.p_m
-    arm_m = inp.arm_m
     traj = inp.traj
     traj_counts = inp.traj_counts
     eso = inp.eso
@@ -701,9 +827,6 @@ def run_loop(inp, buf, step0, step1, row0):
     scr = buf.scr
     scr3 = buf.scr3
     wm = buf.wm
-    wk_ik = buf.wk_ik
-    wk_ekf = buf.wk_ekf
-    ik_J = buf.ik_J
     ik_A = buf.ik_A
     ik_L = buf.ik_L
     status = buf.status
@@ -743,7 +866,7 @@ def run_loop(inp, buf, step0, step1, row0):
                 if estimator == EST_JUMP_HOLD:
                     code = _jump_hold(det, det_st, p_m, wm, sig, ax, scr, scr3, zf2)
                 elif estimator == EST_EKF:
-                    code = _ekf(ekf, ekf_st, arm_m, wk_ekf, p_m, wm, sig, ax, scr, zf2)
+                    code = _ekf(ekf, ekf_st, p_m, wm, sig, ax, scr, zf2)
             if code != ST_OK:
                 _fail(status, t_fail, code, step, t)
                 break
@@ -753,8 +876,8 @@ def run_loop(inp, buf, step0, step1, row0):
             _reconfigure(cfg, estimator, sig, ax, zf2, q_c, qd_c)
             # ---- outer loop (task mode) --------------------------------------------------
             if mode == MODE_TASK:
-                code = _outer_loop(imp, imp_st, arm_m, wk_ik, cfg, st, h, sig, ax, mem, scr,
-                                   scr3, ik_J, ik_A, ik_L)
+                code = _outer_loop(imp, imp_st, p_m, wm, cfg, st, h, sig, ax, mem, scr, scr3,
+                                   ik_A, ik_L)
                 if code != ST_OK:
                     _fail(status, t_fail, code, step, t)
                     break

@@ -37,7 +37,6 @@ from ..estimation.ekf import EkfGains, make_ekf, reset
 from ..estimation.eso import MODEL_STATES, EsoGains, LeakageGains, discretise_eso
 from ..estimation.levant import levant_gains, nb_levant_line_gains
 from ..faults import FAULT_STATE_COLS, fault_row, noise_keys, pressure_channel
-from ..model.arm import make_arm_work
 from ..model.environment import Wall
 from ..model.hydraulics import actuator_table
 from ..model.library import RobotModel
@@ -215,7 +214,7 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
     ek = sc.ekf
     ekf_gains = EkfGains(sigma_a=ek.sigma_a, sigma_f=ek.sigma_f,
                          jacobian_every=ek.jacobian_every)
-    ekf_params, _ = make_ekf(ekf_gains, sigma_enc_assumed, h, n, model.arm.data)
+    ekf_params, _ = make_ekf(ekf_gains, sigma_enc_assumed, h, n, model.arm.joint_damping())
     # one noise stream per sensor channel: encoders (n), pressures P1, P2 (2n), force (3)
     # then one per fault row (kind "noise"); the first 3n + 3 do not depend on the faults
     keys = noise_keys(sc.noise.seed, 3 * n + 3 + len(sc.faults))
@@ -255,7 +254,7 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
         st[K.R_LEVANT_L] = ob.levant_lipschitz
         st[K.R_STEPS_PER_S] = steps_per_s
         inputs[name] = K.KernelInput(
-            p_plant, p_model, model.arm.data, traj, counts, eso_d, fb.array(), imp,
+            p_plant, p_model, traj, counts, eso_d, fb.array(), imp,
             lam, line_gains, det_params, ekf_params, cfg, st, off,
             K.SenseInput(p_plant, faults, keys, sigma))
     n_save = n_steps // t.save_every + 1
@@ -266,12 +265,12 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
 
 def _buffers(setup: SimulationSetup, inp) -> K.KernelBuffers:
     n = setup.model.arm.n
-    N = setup.model.arm.n_links
     _, det_state = make_detector(JumpHoldGains(), 0.0, 1e-3, n)
     sc = setup.scenario
     _, ekf_state = make_ekf(setup.ekf_gains, np.deg2rad(sc.estimator_assumptions
                                                         .encoder_noise_deg),
-                            sc.time.dt * sc.time.ctrl_every, n, setup.model.arm.data)
+                            sc.time.dt * sc.time.ctrl_every, n,
+                            setup.model.arm.joint_damping())
     # covariance only: the kernel sets the EKF's state from the first readings
     reset(ekf_state, np.zeros(n), np.zeros(n), np.deg2rad(sc.ekf.fault_prior_deg) ** 2)
     order = inp.levant_lambdas.shape[0] - 1
@@ -284,8 +283,7 @@ def _buffers(setup: SimulationSetup, inp) -> K.KernelBuffers:
     return K.KernelBuffers(
         x=x, wp=wp, wm=make_work(inp.p_m), u=z(n), pm=pm, z=z((n, 3)), zf2=z(3),
         zl=z((n, 2)), lev=z((n, order + 1)), imp_st=z(9), det_st=det_state,
-        ekf_st=ekf_state, wk_ik=make_arm_work(N, n), wk_ekf=make_arm_work(N, n),
-        ik_J=z((3, n)), ik_A=z((n, n)), ik_L=z((n, n)), mem=z((K.N_MEM, n)),
+        ekf_st=ekf_state, ik_A=z((n, n)), ik_L=z((n, n)), mem=z((K.N_MEM, n)),
         sig=z((K.N_SIG, n)), ax=z((K.N_AX, 3)), scr=z((K.N_SCR, n)), scr3=z((K.N_SCR3, 3)),
         out=np.full((setup.n_save, setup.width), np.nan),
         status=np.zeros(3, dtype=np.int64), t_fail=z(1), sense=sense)

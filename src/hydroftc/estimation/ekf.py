@@ -10,8 +10,9 @@ state is the fault-augmented vector ``x = [q, qd, f]`` (3n,) with
     f'  = 0  (+ random walk)
     y   = q + f + v,   v ~ N(0, R),   R = (sigma_enc^2 + r_floor) I
 
-evaluated with the NOMINAL arm (`ArmData` passed in; ``D`` its viscous joint damping, zero
-for the paper's arm). A constant fault is observable only through the model: ``y`` alone
+evaluated with the NOMINAL arm (``D`` its viscous joint damping, zero for the paper's arm; the
+closed loop evaluates ``a`` with the engine's physics of the nominal model in the kernel's
+stage ``_ekf_model``, the offline re-run in `hydroftc.engine.offline`). A constant fault is observable only through the model: ``y`` alone
 cannot tell ``q`` from ``f``, but the gravity term makes ``a`` depend on the true ``q``, so a
 wrong split ``(q_hat, f_hat)`` predicts an acceleration the measurements do not show. The
 linearised pair is observable iff ``M^-1 dG/dq`` (more precisely ``da/dq``) is nonsingular.
@@ -37,7 +38,7 @@ no 3n x 3n product). Measurement update (``H = [I, 0, I]``): ``S = H P H^T + R``
 ``K = P H^T S^-1`` (Cholesky), ``x <- x + K (y - q_hat - f_hat)`` and the Joseph form
 ``P <- (I - K H) P (I - K H)^T + K R K^T``, symmetrised, for numerical robustness.
 
-Timing of one `nb_ekf_step(y_k, tau_k, tau_ext_k)`: predict ``x_{k-1|k-1}`` to
+Timing of one step (`nb_ekf_begin`, the model, `nb_ekf_step(y_k, tau_k, tau_ext_k)`): predict ``x_{k-1|k-1}`` to
 ``x_{k|k-1}`` with the input stored by the previous call (zero-order hold of ``u_{k-1}`` over
 the step, like the plant), update with ``y_k``, store ``u_k``. After the call ``state.x`` is
 the filtered estimate ``x_{k|k}``; the first call after `reset` only updates.
@@ -82,18 +83,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import jit, jit_inline
-from ..model.arm import (
-    joint_damping,
-    nb_bias,
-    nb_cholesky_apply,
-    nb_cholesky_factor,
-    nb_kinematics,
-    nb_mass_matrix,
-)
+from .._jit import jit
+from .._linalg import cholesky_apply, cholesky_factor
 
-__all__ = ["EkfGains", "EkfParams", "EkfState", "make_ekf", "nb_ekf_step", "reset",
-           "run_offline"]
+__all__ = ["EkfGains", "EkfParams", "EkfState", "make_ekf", "nb_ekf_begin", "nb_ekf_step",
+           "reset"]
 
 
 @dataclass(frozen=True)
@@ -151,16 +145,16 @@ class EkfState(NamedTuple):
     acc: np.ndarray  # (n,)
     qb: np.ndarray  # (n,)
     qdb: np.ndarray  # (n,)
-    hb: np.ndarray  # (n,)
     rhs: np.ndarray  # (n,)
     tmp: np.ndarray  # (n,)
 
 
-def make_ekf(gains: EkfGains, sigma_enc: float, h: float, n: int, arm_data):
+def make_ekf(gains: EkfGains, sigma_enc: float, h: float, n: int, damping):
     """Parameters and (zeroed) state of the EKF for n joints at control step h (s).
 
-    sigma_enc: encoder noise standard deviation per sample (rad, >= 0); arm_data: the
-    NOMINAL `ArmData` (its damping enters the model). Call `reset` before the first step.
+    sigma_enc: encoder noise standard deviation per sample (rad, >= 0); damping: (n,) the
+    viscous joint damping of the NOMINAL arm (N m s/rad, `SerialArm.joint_damping`; it
+    enters the model). Call `reset` before the first step.
     Q is a density times h, so the same gains serve any h (measured on a pendulum, 0.1 rad
     step: within 1 % after 2.09 s at h = 1e-3 s, 2.22 s at h = 1e-5 s). R is a per-sample
     variance: at a smaller h the same sigma_enc means more independent samples per second,
@@ -175,10 +169,9 @@ def make_ekf(gains: EkfGains, sigma_enc: float, h: float, n: int, arm_data):
     if not (np.isfinite(h) and h > 0):
         raise ValueError(f"h: must be positive and finite, got {h!r}")
     n = int(n)
-    n_active = int(np.sum(np.asarray(arm_data.active) >= 0))
-    if n < 1 or n != n_active:
-        raise ValueError(f"n: {n} does not match the arm's {n_active} active joints")
-    damp = joint_damping(arm_data)
+    damp = np.array(damping, dtype=float).ravel()
+    if n < 1 or n != damp.shape[0]:
+        raise ValueError(f"n: {n} does not match the arm's {damp.shape[0]} active joints")
     qdiag = np.concatenate([np.full(n, gains.sigma_q**2), np.full(n, gains.sigma_a**2),
                             np.full(n, gains.sigma_f**2)]) * h
     params = EkfParams(h=np.array([float(h)]), qdiag=qdiag,
@@ -193,7 +186,7 @@ def make_ekf(gains: EkfGains, sigma_enc: float, h: float, n: int, arm_data):
         innov=np.zeros(n), T=np.zeros((m, m)), K=np.zeros((m, n)), W=np.zeros((m, n)),
         S=np.zeros((n, n)), LS=np.zeros((n, n)), M=np.zeros((n, n)), LM=np.zeros((n, n)),
         dadq=np.zeros((n, n)), dadqd=np.zeros((n, n)), a0=np.zeros(n), acc=np.zeros(n),
-        qb=np.zeros(n), qdb=np.zeros(n), hb=np.zeros(n), rhs=np.zeros(n), tmp=np.zeros(n))
+        qb=np.zeros(n), qdb=np.zeros(n), rhs=np.zeros(n), tmp=np.zeros(n))
     return params, state
 
 
@@ -233,86 +226,30 @@ def reset(state: EkfState, y0, qd0, p_fault, p_q: float = 1e-6, p_qd: float = 1.
     state.jac_count[0] = 0
 
 
-@jit_inline
-def _model_jacobian(P, S, arm, wk, u, full):
-    """``a0 = a(x_q, x_qd, u)`` and, if ``full``, the central differences ``da/dq``, ``da/dqd``.
-
-    2n + 1 kinematics/mass-matrix evaluations (q perturbations); the qd perturbations reuse
-    the nominal configuration's factor. Returns False if a mass matrix is not SPD.
-    """
-    n = u.shape[0]
-    eps = P.fd[0]
-    inv2 = 0.5 / eps
-    # bind the arrays once (attribute access inside loops costs reference counting)
-    x = S.x
-    qb = S.qb
-    qdb = S.qdb
-    Mm = S.M
-    LM = S.LM
-    hb = S.hb
-    rhs = S.rhs
-    acc = S.acc
-    a0 = S.a0
-    dadq = S.dadq
-    dadqd = S.dadqd
-    damp = P.damp
-    ok = True
-    n_pos = 2 * n + 1 if full else 1
-    for k in range(n_pos):
-        jq = (k - 1) // 2  # perturbed joint (k >= 1)
-        sq = 1.0 if (k % 2 == 1) else -1.0
-        for i in range(n):
-            qb[i] = x[i]
-        if k >= 1:
-            qb[jq] += sq * eps
-        nb_kinematics(arm, qb, wk)
-        nb_mass_matrix(arm, wk, Mm)
-        if not nb_cholesky_factor(Mm, LM):
-            ok = False
-            break
-        n_vel = 2 * n + 1 if (k == 0 and full) else 1
-        for m in range(n_vel):
-            jv = (m - 1) // 2
-            sv = 1.0 if (m % 2 == 1) else -1.0
-            for i in range(n):
-                qdb[i] = x[n + i]
-            if m >= 1:
-                qdb[jv] += sv * eps
-            nb_bias(arm, wk, qdb, hb)
-            for i in range(n):
-                rhs[i] = u[i] - hb[i] - damp[i] * qdb[i]
-            nb_cholesky_apply(LM, rhs, acc)
-            if k == 0:
-                if m == 0:
-                    for i in range(n):
-                        a0[i] = acc[i]
-                elif sv > 0.0:
-                    for i in range(n):
-                        dadqd[i, jv] = acc[i]
-                else:
-                    for i in range(n):
-                        dadqd[i, jv] = (dadqd[i, jv] - acc[i]) * inv2
-            elif sq > 0.0:
-                for i in range(n):
-                    dadq[i, jq] = acc[i]
-            else:
-                for i in range(n):
-                    dadq[i, jq] = (dadq[i, jq] - acc[i]) * inv2
-    return ok
+@jit
+def nb_ekf_begin(params, state):
+    """Start a step: 0 when the filter was just reset (no prediction, update only), else 1
+    when the model Jacobian is due this step (every ``jacobian_every`` predictions) or 2
+    when only ``a0`` is. The caller then evaluates the model at ``state.x`` with the input
+    ``state.u_prev``: ``a0`` (n,) into ``state.a0`` and, when 1, ``da/dq``, ``da/dqd`` by
+    central differences (step ``params.fd``) into ``state.dadq``, ``state.dadqd``
+    (the kernel's ``_ekf_model``), and calls `nb_ekf_step`."""
+    if state.primed[0] == 0:
+        return 0
+    full = state.jac_count[0] == 0
+    state.jac_count[0] += 1
+    if state.jac_count[0] >= params.jac_every[0]:
+        state.jac_count[0] = 0
+    return 1 if full else 2
 
 
-@jit_inline
-def _predict(P, S, arm, wk):
-    """Euler mean step and ``P <- F P F^T + Q`` with ``F = I + h dfdx`` (block structure)."""
+@jit
+def _predict(P, S):
+    """Euler mean step and ``P <- F P F^T + Q`` with ``F = I + h dfdx`` (block structure),
+    from the model's a0, da/dq, da/dqd in S."""
     n = S.u_prev.shape[0]
     m = 3 * n
     h = P.h[0]
-    full = S.jac_count[0] == 0
-    S.jac_count[0] += 1
-    if S.jac_count[0] >= P.jac_every[0]:
-        S.jac_count[0] = 0
-    if not _model_jacobian(P, S, arm, wk, S.u_prev, full):
-        return False
     x = S.x
     Pm = S.P
     T = S.T
@@ -351,7 +288,7 @@ def _predict(P, S, arm, wk):
     return True
 
 
-@jit_inline
+@jit
 def _update(P, S, y):
     """Measurement ``y = q + f``: Kalman gain by Cholesky, Joseph-form covariance update."""
     n = y.shape[0]
@@ -373,13 +310,13 @@ def _update(P, S, y):
         for j in range(n):
             Sm[i, j] = Pm[i, j] + Pm[i, f0 + j] + Pm[f0 + i, j] + Pm[f0 + i, f0 + j]
         Sm[i, i] += R[i]
-    if not nb_cholesky_factor(Sm, LS):
+    if not cholesky_factor(Sm, LS):
         return False
     # K = P H^T S^-1, row by row (S symmetric)
     for r in range(m):
         for j in range(n):
             rhs[j] = Pm[r, j] + Pm[r, f0 + j]
-        nb_cholesky_apply(LS, rhs, tmp)
+        cholesky_apply(LS, rhs, tmp)
         for j in range(n):
             K[r, j] = tmp[j]
     for i in range(n):
@@ -420,61 +357,24 @@ def _update(P, S, y):
 
 
 @jit
-def nb_ekf_step(params, state, arm, wk, y, tau_meas, tau_ext):
-    """One control step of the EKF; see the module docstring for the timing convention.
+def nb_ekf_step(params, state, mode, model_ok, y, tau_meas, tau_ext):
+    """One control step of the EKF after `nb_ekf_begin` (which returned ``mode``) and the
+    model evaluation (``model_ok``: False when a mass matrix was not positive definite);
+    see the module docstring for the timing convention.
 
-    params/state: from `make_ekf` (after `reset`); arm: the NOMINAL `ArmData`; wk: an
-    `ArmWork` owned by the caller (overwritten); y, tau_meas, tau_ext: (n,) encoder
-    readings (rad), measured joint torques and the external generalised force ``J^T F``
-    (N m; zeros when there is no contact). Estimates: ``state.x = [q_hat, qd_hat, f_hat]``,
-    covariance ``state.P``. Returns False (state left partly updated) if a mass matrix or
-    the innovation covariance was not positive definite. Allocates nothing.
+    y, tau_meas, tau_ext: (n,) encoder readings (rad), measured joint torques and the
+    external generalised force ``J^T F`` (N m; zeros when there is no contact). Estimates:
+    ``state.x = [q_hat, qd_hat, f_hat]``, covariance ``state.P``. Returns False (state left
+    partly updated) if the model or the innovation covariance was not positive definite.
+    Allocates nothing.
     """
     n = y.shape[0]
-    ok = True
-    if state.primed[0] != 0:
-        ok = _predict(params, state, arm, wk)
+    ok = model_ok
+    if ok and mode != 0:
+        _predict(params, state)
     if ok:
         ok = _update(params, state, y)
     for i in range(n):
         state.u_prev[i] = tau_meas[i] + tau_ext[i]
     state.primed[0] = 1
     return ok
-
-
-def run_offline(arm, y: np.ndarray, tau: np.ndarray, h: float, gains: EkfGains,
-                sigma_enc: float = 0.0, qd0=None, tau_ext=None,
-                p_fault: float = np.deg2rad(20.0) ** 2) -> dict:
-    """Re-run the EKF on recorded encoder readings y (N, n) and measured torques tau (N, n).
-
-    arm: the NOMINAL `SerialArm`; tau_ext: optional (N, n) external generalised force; qd0:
-    initial velocity (default 0). Returns ``q_hat``, ``qd_hat``, ``fault``, ``fault_std``
-    (N, n), the final covariance ``P`` (3n, 3n) and ``ok`` (N,) bool per step.
-    """
-    y = np.ascontiguousarray(y, dtype=float)
-    tau = np.ascontiguousarray(tau, dtype=float)
-    n = arm.n
-    if y.ndim != 2 or y.shape[1] != n or tau.shape != y.shape:
-        raise ValueError(f"y, tau: expected matching shapes (N, {n}), got {y.shape}, {tau.shape}")
-    N = y.shape[0]
-    if tau_ext is None:
-        tau_ext = np.zeros((N, n))
-    else:
-        tau_ext = np.ascontiguousarray(tau_ext, dtype=float)
-        if tau_ext.shape != y.shape:
-            raise ValueError(f"tau_ext: expected shape {y.shape}, got {tau_ext.shape}")
-    params, state = make_ekf(gains, sigma_enc, h, n, arm.data)
-    reset(state, y[0], np.zeros(n) if qd0 is None else qd0, p_fault)
-    wk = arm.work()
-    out = {k: np.zeros((N, n)) for k in ("q_hat", "qd_hat", "fault", "fault_std")}
-    ok = np.zeros(N, dtype=bool)
-    diag_f = np.arange(2 * n, 3 * n)
-    for k in range(N):
-        ok[k] = nb_ekf_step(params, state, arm.data, wk, y[k], tau[k], tau_ext[k])
-        out["q_hat"][k] = state.x[:n]
-        out["qd_hat"][k] = state.x[n:2 * n]
-        out["fault"][k] = state.x[2 * n:]
-        out["fault_std"][k] = np.sqrt(np.maximum(state.P[diag_f, diag_f], 0.0))
-    out["P"] = state.P.copy()
-    out["ok"] = ok
-    return out
