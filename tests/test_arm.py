@@ -134,18 +134,3 @@ def test_bad_input_names_the_parameter(field, kwargs):
     base.update(kwargs)
     with pytest.raises(ValueError, match=field):
         SerialArm.from_dh(**base)
-
-
-def test_passivity_torque_equals_M_a_plus_C_v_plus_G(rng):
-    """The FBSMC's (30) term from four RNEA passes equals M a + C(q, qd) v + G."""
-    from hydroftc.model.arm import nb_kinematics, nb_passivity_torque
-
-    for n in (2, 5):
-        arm = random_arm(rng, n)
-        q, qd, v, a = (rng.uniform(-1, 1, n) for _ in range(4))
-        wk = arm.work()
-        nb_kinematics(arm.data, q, wk)
-        out = np.zeros(n)
-        nb_passivity_torque(arm.data, wk, qd, v, a, out)
-        ref = arm.mass_matrix(q) @ a + arm.coriolis(q, qd) @ v + arm.gravity_torque(q)
-        assert np.allclose(out, ref, rtol=1e-11, atol=1e-11)

@@ -15,6 +15,7 @@ import pytest
 from conftest import random_arm, random_inertia
 from hydroftc.engine import codegen, physics
 from hydroftc.engine.layout import (
+    P_ACTIVE,
     P_HYD,
     P_LINK,
     P_WALL,
@@ -32,9 +33,9 @@ from hydroftc.model.arm import (
     L_INERTIA,
     L_MASS,
     L_WIDTH,
+    W_O,
+    W_R,
     SerialArm,
-    nb_jacobian_dot_qd,
-    nb_kinematics,
 )
 from hydroftc.model.environment import E_OFFSET, E_ON, Wall, nb_contact_force
 from hydroftc.model.hydraulics import (
@@ -169,6 +170,25 @@ def reference_rk4(arm, hyd, env, x, u, tau_dist, dt):
     return out
 
 
+def jacobian_dot_qd_reference(p, frames, qd):
+    """``Jdot qd`` from the frames (axes z_i, origins o_i of the DH frames): the time
+    derivative of ``v_N = sum_i z_i x (o_N - o_i) qd_i`` at zero joint acceleration,
+    ``sum_i qd_i ((w_i x z_i) x (o_N - o_i) + z_i x (v_N - v_i))`` with ``w_i`` the angular
+    velocity of frame i and ``v_i`` the velocity of its origin."""
+    N = frames.shape[0] - 1
+    oa = int(p[P_ACTIVE])
+    rate = np.array([qd[int(p[oa + i])] if p[oa + i] >= 0 else 0.0 for i in range(N)])
+    z = frames[:, W_R:W_R + 9].reshape(-1, 3, 3)[:, :, 2]
+    o = frames[:, W_O:W_O + 3]
+    omega = np.zeros((N + 1, 3))
+    vel = np.zeros((N + 1, 3))
+    for k in range(1, N + 1):
+        omega[k] = sum((z[i] * rate[i] for i in range(k)), np.zeros(3))
+        vel[k] = sum((np.cross(z[i], o[k] - o[i]) * rate[i] for i in range(k)), np.zeros(3))
+    return sum((rate[i] * (np.cross(np.cross(omega[i], z[i]), o[N] - o[i])
+                           + np.cross(z[i], vel[N] - vel[i])) for i in range(N)), np.zeros(3))
+
+
 # ---- generic physics == model modules ------------------------------------------------------
 @pytest.mark.parametrize("n", [2, 3, 6])
 def test_generic_rigid_body_matches_model_arm(rng, n):
@@ -197,11 +217,7 @@ def test_generic_rigid_body_matches_model_arm(rng, n):
             close(out, ref)
             jd = np.zeros(3)
             physics.jacobian_dot_qd(p, w, qd, jd)
-            wk = arm.work()
-            nb_kinematics(arm.data, q, wk)
-            jd_ref = np.zeros(3)
-            nb_jacobian_dot_qd(arm.data, wk, qd, jd_ref)
-            close(jd, jd_ref)
+            close(jd, jacobian_dot_qd_reference(p, v["FRAME"], qd))
             tau = np.zeros(n)
             physics.rnea(p, w, qd, a, True, tau)
             close(tau, arm.inverse_dynamics(q, qd, a))

@@ -363,36 +363,6 @@ def nb_coriolis(arm, wk, qd, C):
             C[k, j] = 0.5 * (C[k, j] - h1[k])
 
 
-@jit
-def nb_passivity_torque(arm, wk, qd, v, a, out):
-    """``M(q) a + C(q, qd) v + G(q)`` (n,) with the Christoffel C, in four RNEA passes.
-
-    ``C(q, qd) v = (h(qd + v) - h(qd) - h(v)) / 2`` (bilinear form of the velocity product)
-    and ``M a + G = RNEA(q, 0, a)``; the FBSMC's (30) needs exactly this. Uses ``wk.tmp_n``
-    rows 0-2; needs `nb_kinematics`.
-    """
-    n = out.shape[0]
-    tmp = wk.tmp_n
-    zero = tmp[0]
-    w = tmp[1]
-    hw = tmp[2]
-    for j in range(n):
-        zero[j] = 0.0
-        w[j] = qd[j] + v[j]
-    nb_rnea(arm, wk, w, zero, False, hw)
-    for j in range(n):
-        out[j] = 0.5 * hw[j]
-    nb_rnea(arm, wk, qd, zero, False, hw)
-    for j in range(n):
-        out[j] -= 0.5 * hw[j]
-    nb_rnea(arm, wk, v, zero, False, hw)
-    for j in range(n):
-        out[j] -= 0.5 * hw[j]
-    nb_rnea(arm, wk, zero, a, True, hw)
-    for j in range(n):
-        out[j] += hw[j]
-
-
 @jit_inline
 def nb_fk(arm, wk, x):
     """End-effector position (origin of the last DH frame) (3,); needs `nb_kinematics`."""
@@ -417,70 +387,6 @@ def nb_jacobian(arm, wk, J):
         J[0, k] = c[0]
         J[1, k] = c[1]
         J[2, k] = c[2]
-
-
-@jit
-def nb_jacobian_dot_qd(arm, wk, qd, out):
-    """``Jdot(q, qd) qd`` (3,): end-effector acceleration at zero joint acceleration.
-
-    Uses the RNEA forward pass (gravity off) and the acceleration of the last origin.
-    """
-    N = arm.link.shape[0]
-    tmp = wk.tmp_n
-    zero = tmp[0]
-    tau = tmp[3]
-    for j in range(qd.shape[0]):
-        zero[j] = 0.0
-    nb_rnea(arm, wk, qd, zero, False, tau)
-    W = wk.W
-    for r in range(3):
-        out[r] = W[N, W_A + r]
-
-
-@jit_inline
-def nb_cholesky_factor(A, L):
-    """Cholesky factor ``A = L L^T`` into L (lower); False when A is not positive definite."""
-    n = A.shape[0]
-    for i in range(n):
-        for j in range(i + 1):
-            s = A[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            if i == j:
-                if not s > 0.0:
-                    return False
-                L[i, i] = np.sqrt(s)
-            else:
-                L[i, j] = s / L[j, j]
-    return True
-
-
-@jit_inline
-def nb_cholesky_apply(L, b, x):
-    """Solve ``L L^T x = b`` with the factor of `nb_cholesky_factor` (b, x not aliased)."""
-    n = L.shape[0]
-    for i in range(n):
-        s = b[i]
-        for k in range(i):
-            s -= L[i, k] * x[k]
-        x[i] = s / L[i, i]
-    for i in range(n - 1, -1, -1):
-        s = x[i]
-        for k in range(i + 1, n):
-            s -= L[k, i] * x[k]
-        x[i] = s / L[i, i]
-
-
-@jit_inline
-def nb_cholesky_solve(A, b, x, L):
-    """Solve ``A x = b`` for symmetric positive definite A (n, n), using buffer L (n, n).
-
-    Returns False when A is not positive definite (x untouched then).
-    """
-    if not nb_cholesky_factor(A, L):
-        return False
-    nb_cholesky_apply(L, b, x)
-    return True
 
 
 def _dh_transform(a, alpha, d, theta):

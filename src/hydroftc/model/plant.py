@@ -27,13 +27,13 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import jit, jit_inline
+from .._linalg import cholesky_solve
 from .arm import (
     ArmData,
     ArmWork,
     joint_damping,
     make_arm_work,
     nb_bias,
-    nb_cholesky_solve,
     nb_fk,
     nb_jacobian,
     nb_kinematics,
@@ -129,7 +129,7 @@ def nb_plant_rhs(arm, hyd, env, pw, x, u, dx):
     for i in range(n):
         jtf = J[0, i] * F[0] + J[1, i] * F[1] + J[2, i] * F[2]
         rhs[i] = tau[i] + jtf - h[i] - damping[i] * qd[i] - tau_dist[i]
-    if not nb_cholesky_solve(M, rhs, qdd, pw.L):
+    if not cholesky_solve(M, rhs, qdd, pw.L):
         pw.flag[0] = 1
     for i in range(n):
         dx[i] = qd[i]
