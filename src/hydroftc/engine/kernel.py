@@ -407,6 +407,14 @@ def _jump_hold(det, det_st, p_m, wm, sig, ax, scr, scr3, zf2):
 
 
 @jit
+def _difference_column(D, j, acc, sign, inv2):
+    """Column j of a central difference into D: the + evaluation ``acc`` first (sign > 0),
+    then the - one (the column becomes ``(a+ - a-) * inv2``)."""
+    for i in range(acc.shape[0]):
+        D[i, j] = acc[i] if sign > 0.0 else (D[i, j] - acc[i]) * inv2
+
+
+@jit
 def _ekf_model(ekf, ekf_st, p_m, wm, full):
     """The EKF's model (estimation/ekf.py) on the nominal model: ``a0 = a(x_q, x_qd, u)``
     with ``u = ekf_st.u_prev`` and, if ``full``, the central differences ``da/dq``, ``da/dqd``
@@ -463,18 +471,10 @@ def _ekf_model(ekf, ekf_st, p_m, wm, full):
                 if m == 0:
                     for i in range(n):
                         a0[i] = acc[i]
-                elif sv > 0.0:
-                    for i in range(n):
-                        dadqd[i, jv] = acc[i]
                 else:
-                    for i in range(n):
-                        dadqd[i, jv] = (dadqd[i, jv] - acc[i]) * inv2
-            elif sq > 0.0:
-                for i in range(n):
-                    dadq[i, jq] = acc[i]
+                    _difference_column(dadqd, jv, acc, sv, inv2)
             else:
-                for i in range(n):
-                    dadq[i, jq] = (dadq[i, jq] - acc[i]) * inv2
+                _difference_column(dadq, jq, acc, sq, inv2)
     return ok
 
 
@@ -482,8 +482,8 @@ def _ekf_model(ekf, ekf_st, p_m, wm, full):
 def ekf_step(ekf, ekf_st, p_m, wm, y, tau_meas, tau_ext):
     """One step of the gravity EKF (`hydroftc.estimation.ekf`) with its model evaluated on
     the nominal model ``(p_m, wm)`` (`_ekf_model`): y, tau_meas, tau_ext (n,). Returns
-    False when a mass matrix or the innovation covariance was not positive definite. Also
-    the offline re-run's step (`hydroftc.engine.offline`)."""
+    False when a mass matrix or the innovation covariance was not positive definite. The
+    offline re-run's step (`hydroftc.engine.offline`); `_ekf` makes the same three calls."""
     mode = nb_ekf_begin(ekf, ekf_st)
     ok = True
     if mode != 0:
@@ -514,7 +514,12 @@ def _ekf(ekf, ekf_st, p_m, wm, sig, ax, scr, zf2):
         for k in range(3):
             v += wm[oj + k * n + j] * (fm[k] - zf2[k])
         tau_ext[j] = v
-    if not ekf_step(ekf, ekf_st, p_m, wm, sig[SIG_Y], tau_meas, tau_ext):
+    # the steps of `ekf_step`, called here directly (one compiled layer less)
+    mode = nb_ekf_begin(ekf, ekf_st)
+    ok = True
+    if mode != 0:
+        ok = _ekf_model(ekf, ekf_st, p_m, wm, mode == 1)
+    if not nb_ekf_step(ekf, ekf_st, mode, ok, sig[SIG_Y], tau_meas, tau_ext):
         return ST_MASS
     return ST_OK
 
