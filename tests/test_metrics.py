@@ -625,7 +625,8 @@ def test_scenario_without_model_state_is_not_an_oracle():
     sc = parse_scenario(data)
     assert not is_oracle(sc.variants["mine"], sc.observer)
     setup, ds = _dataset_without_running(sc)
-    assert setup.inputs["mine"].config[K.C_MODEL_STATE] == MODEL_STATES["measured"]
+    assert setup.estimator_params("mine").model_state[0] == MODEL_STATES["measured"]
+    assert setup.inputs["mine"].config[K.C_ORACLE] == 0
     assert json.loads(ds.attrs["variant_oracle"]) == {"mine": False}
     out = compute_metrics(ds)
     assert out["variants"]["mine"]["oracle"] is False

@@ -235,14 +235,17 @@ def test_estimators_use_the_assumed_noise_and_the_nominal_wall():
         "noise.encoder_deg": 0.5, "jump_hold.r_min_deg": 0.001,
         "estimator_assumptions.encoder_noise_deg": 0.02,
         "model_mismatch.wall_stiffness_scale": 1.2, "model_mismatch.wall_offset_m": 0.003})
-    inp = build_setup(sc, t_end=0.1).inputs["ftc_best"]
-    assert inp.det.thr[0] == pytest.approx(np.deg2rad(6 * 0.02))
+    setup = build_setup(sc, t_end=0.1)
+    inp = setup.inputs["ftc_best"]
+    assert setup.estimator_params("ftc_best", "jump_hold").det.thr[0] == \
+        pytest.approx(np.deg2rad(6 * 0.02))
     assert inp.sense.noise_sigma[0] == pytest.approx(np.deg2rad(0.5))
     env = inp.p[int(inp.p[P_WALL]):]  # the wall blocks of the plant's and the model's p
     env_m = inp.p_m[int(inp.p_m[P_WALL]):]
     assert env[E_KE] == pytest.approx(1.2 * env_m[E_KE])
     assert env[E_OFFSET] == pytest.approx(env_m[E_OFFSET] + 0.003)
-    assert inp.ekf.r[0] == pytest.approx(np.deg2rad(0.02) ** 2 + 1e-10)
+    assert setup.estimator_params("ftc_best", "gravity_ekf").ekf.r[0] == \
+        pytest.approx(np.deg2rad(0.02) ** 2 + 1e-10)
 
 
 def test_dt_override_keeps_the_control_and_output_periods():

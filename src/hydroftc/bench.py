@@ -30,7 +30,7 @@ import numpy as np
 from .sweeps import SweepSpec, binomial_ci, sweep
 
 __all__ = ["CLASSES", "ESTIMATOR_VARIANTS", "NUISANCE", "RANGES", "BenchResult",
-           "bench_faults", "catalogue", "heatmap", "score_runs", "scoreboard"]
+           "bench_faults", "catalogue", "estimator_variants", "heatmap", "score_runs", "scoreboard"]
 
 #: The estimators benchmarked: variant name -> variant (all feed their estimates back).
 #: The paper's ESO runs with its model at the measured state (``model_state =
@@ -162,10 +162,25 @@ def catalogue(machine: str = "case1", runs: int = 20, seed: int = 0,
     return points
 
 
+def estimator_variants(estimators=None) -> dict[str, dict[str, str]]:
+    """The benchmarked variants: `ESTIMATOR_VARIANTS` (None), or one per name of a
+    registered estimator (a bundled name keeps its `ESTIMATOR_VARIANTS` entry; another
+    runs with ``feedback = "estimated"``), or a mapping variant name -> variant."""
+    if estimators is None:
+        return ESTIMATOR_VARIANTS
+    if isinstance(estimators, dict):
+        return dict(estimators)
+    if isinstance(estimators, str):
+        estimators = [estimators]
+    return {e: ESTIMATOR_VARIANTS.get(e, {"label": e, "estimator": e,
+                                          "feedback": "estimated"}) for e in estimators}
+
+
 def bench_spec(machine: str = "case1", runs: int = 20, seed: int = 0,
-               t_end: float | None = None) -> SweepSpec:
-    """The catalogue as a sweep spec (list mode; the estimators as variants)."""
-    fixed: dict[str, Any] = {"variants": ESTIMATOR_VARIANTS}
+               t_end: float | None = None, estimators=None) -> SweepSpec:
+    """The catalogue as a sweep spec (list mode; the estimators as variants:
+    `estimator_variants`)."""
+    fixed: dict[str, Any] = {"variants": estimator_variants(estimators)}
     if t_end is not None:
         fixed["time.t_end"] = float(t_end)
     return SweepSpec(base=machine, mode="list", set=fixed,
@@ -366,11 +381,13 @@ def bench_faults(out: str | Path, *, machine: str = "case1", runs: int = 20, see
                  t_end: float | None = None, workers: int | None = None,
                  dask: str | None = None, log: Callable[[str], None] | None = None,
                  progress: Callable[[int, int, float | None], None] | None = None,
-                 ) -> BenchResult:
+                 estimators=None) -> BenchResult:
     """Run the catalogue (resumable) and write ``scores.parquet``, ``scoreboard.csv``,
-    ``scoreboard.md`` and ``heatmap.png`` into `out` next to the sweep's files."""
+    ``scoreboard.md`` and ``heatmap.png`` into `out` next to the sweep's files.
+    estimators: the estimators benchmarked (`estimator_variants`: default
+    `ESTIMATOR_VARIANTS`; names of registered estimators, plug-ins included)."""
     out = Path(out)
-    spec = bench_spec(machine, runs, seed, t_end)
+    spec = bench_spec(machine, runs, seed, t_end, estimators)
     res = sweep(spec, out, workers=workers, dask=dask, log=log, progress=progress)
     table = res.table
     scores = score_runs(table)

@@ -23,6 +23,7 @@ from pydantic import (
     Field,
     Tag,
     ValidationError,
+    field_validator,
     model_validator,
 )
 
@@ -344,12 +345,28 @@ class Impedance(_Model):
 
 class Variant(_Model):
     label: Text = Field("", description="legend text")
-    estimator: Literal["paper_eso", "jump_hold", "gravity_ekf", "passthrough"] = Field("paper_eso",
-        description="paper_eso (13)/(38), jump_hold or gravity_ekf (ours), passthrough")
+    estimator: str = Field("paper_eso",
+        description=("a registered estimator (hydroftc.estimation.interface): paper_eso "
+                     "(13)/(38), jump_hold or gravity_ekf (ours), passthrough, or a "
+                     "plug-in's name (docs/estimators.md, 'Adding an estimator')"))
     feedback: Literal["measured", "estimated"] = Field("measured",
         description="what the controller reads: measured signals (no FTC) or estimated (FTC)")
     model_state: Literal["true", "measured", "estimated"] | None = Field(None,
         description="overrides observer.model_state for this variant")
+
+
+    @field_validator("estimator")
+    @classmethod
+    def _registered(cls, v: str) -> str:
+        from .estimation.interface import estimator_names
+
+        names = estimator_names()
+        if v not in names:
+            close = difflib.get_close_matches(v, names, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ValueError(f"{v!r} is not a registered estimator{hint}; registered: "
+                             f"{', '.join(names)}")
+        return v
 
 
 def resolved_model_state(variant: Variant, observer: Observer) -> str:
@@ -362,7 +379,8 @@ def is_oracle(variant: Variant, observer: Observer) -> bool:
 
     The one rule, used by the runner (Dataset attribute ``variant_oracle``), and through it
     by the metrics, the summary table and the figure titles. True exactly when the
-    estimator is ``paper_eso`` and the ESO's model terms are evaluated at the true state
+    estimator is registered as an oracle (`EstimatorSpec.oracle`), or follows the model
+    state (`EstimatorSpec.model_state`: ``paper_eso``) and the ESO's model terms are evaluated at the true state
     (``model_state`` ``"true"``, the variant's or else the observer's): that ESO's
     estimates (state, encoder fault and, through its angle estimate, the force fault)
     then carry the plant's true x1, x2, whether they feed the loop (``feedback =
@@ -372,7 +390,11 @@ def is_oracle(variant: Variant, observer: Observer) -> bool:
     angle estimate (the held ESO's own with ``passthrough``), so ``model_state`` reads
     nothing true and such a variant is not an oracle.
     """
-    return variant.estimator == "paper_eso" and resolved_model_state(variant, observer) == "true"
+    from .estimation.interface import get_estimator
+
+    spec = get_estimator(variant.estimator)
+    return spec.oracle or (spec.model_state
+                           and resolved_model_state(variant, observer) == "true")
 
 
 class Scenario(_Model):

@@ -2,11 +2,13 @@
 
 `run_loop` is a short loop over named stages. Per control step (every ``ctrl_every`` plant
 steps): `_references`; `_sense` (sensors (9) with faults and noise); `_actuator_states`;
-`_start_estimators` (first sample only); estimate: `_levant` (Levant differentiator,
-Remark 1), the model state of (13) (`_oracle_state` or `_model_state`), `_eso_model` and
-`_model_force_at_estimate` for the robust ESO (13)/(38) (`nb_eso_step`), `_jump_hold` or
-`_ekf`; `_select` (the estimator that feeds the loop) and the detector flags;
-`_reconfigure` (the switch of Fig. 2); `_outer_loop` (PB-IC (2)-(3) and inverse
+`_start_loop` (first sample only); estimate: `_levant` (Levant differentiator,
+Remark 1), the oracle fields (`_oracle_state`, oracle variants only) and `_estimate`, the
+dispatch to the variant's estimator (`hydroftc.estimation.interface`: a compiled
+``step(params, state, inp, k, h, out)``; the bundled ones, `paper_eso_step` (the robust ESO
+(13)/(38), `nb_eso_step`), `jump_hold_step`, `gravity_ekf_step` and `passthrough_step`,
+are defined in this file because they call its physics); `_reconfigure` (the switch of
+Fig. 2); `_outer_loop` (PB-IC (2)-(3) and inverse
 kinematics, task mode); `_inner_controller` (FBSMC (27)-(31)) and the leakage ESO. Per
 plant step: `_save_row` (decimated), `_plant_step` (RK4 of the plant with the valve input
 held), `_check_state` (physical bounds).
@@ -19,6 +21,14 @@ physics of an arm structure, dropping the block of generic physics imports marke
 the same stages call the specialised functions (``rk4_step``, ``plant_outputs``,
 ``controller_terms``, ``model_acceleration``, ``kinematics``, ``fk``, ``jacobian``). Compiled
 as it stands, this module is the generic engine path (any arm, no code generation).
+
+Estimators. The estimators a kernel can run are its estimator set: the bundled ones in
+`ESTIMATOR_SET` order, then the registered plug-ins its scenario's variants use. Their
+parameters and states are the tuples ``inp.est_params`` / ``buf.est_states`` (one entry per
+estimator of the set; ``config[C_ESTIMATOR]`` is the variant's index), so every variant
+of a scenario runs one compiled kernel. `_estimate` (the block marked below) dispatches
+over the bundled set; a kernel written by `hydroftc.engine.codegen` for a set with
+plug-ins replaces that block with one that imports their step functions.
 
 Layouts. ``buf.sig`` (N_SIG, n) holds the controller's per-joint signals of the last control
 step (rows `SIG_*`, saved with the plant state), ``buf.ax`` (N_AX, 3) its 3-vectors (rows
@@ -73,8 +83,11 @@ rk4_step = _physics.rk4_step
 # ---- end of generic physics ----
 
 # configuration integers (indices into KernelInput.config)
-C_STEPS, C_CTRL_EVERY, C_SAVE_EVERY, C_MODE, C_MODEL_STATE, C_RQ, C_RQD, C_RF, C_X3D, \
+C_STEPS, C_CTRL_EVERY, C_SAVE_EVERY, C_MODE, C_ORACLE, C_RQ, C_RQD, C_RF, C_X3D, \
     C_IK_ITERS, C_ESTIMATOR = range(11)
+# C_ORACLE: 1 when the variant is labelled oracle (scenario.is_oracle): the kernel then fills
+# the oracle fields of EstimatorInput with the true state (NaN otherwise);
+# C_ESTIMATOR: the variant's estimator, an index into the kernel's estimator set
 N_CONFIG = 11
 MODE_JOINT = 0
 MODE_TASK = 1
@@ -84,20 +97,19 @@ MS_TRUE, MS_MEASURED, MS_ESTIMATED = range(3)
 # R_STEPS_PER_S: 1/dt when that is an integer (then t = step / (1/dt) is exact), else 0
 R_DT, R_IK_MU, R_IK_TOL, R_DELTA, R_X3D_TAU, R_LEVANT_L, R_STEPS_PER_S = range(7)
 N_SETTINGS = 7
-# estimators
-EST_PAPER, EST_JUMP_HOLD, EST_EKF, EST_PASS = range(4)
+# the bundled estimators (hydroftc.estimation.bundled), in the order of a kernel's set;
 # "passthrough": the estimates are the measurements (encoder reading, its Levant derivative,
 # zero encoder and force faults: no observer runs); with feedback "estimated" it must
 # reproduce feedback "measured" exactly,
 # which tests that the reconfiguration switch is the only difference between variants.
-ESTIMATORS = {"paper_eso": EST_PAPER, "jump_hold": EST_JUMP_HOLD, "gravity_ekf": EST_EKF,
-              "passthrough": EST_PASS}
+ESTIMATOR_SET = ("paper_eso", "jump_hold", "gravity_ekf", "passthrough")
 # status codes (hydroftc.engine.status.Status)
 ST_OK = int(Status.OK)
 ST_NONFINITE = int(Status.NONFINITE)
 ST_BOUNDS = int(Status.BOUNDS)
 ST_IK = int(Status.IK)
 ST_MASS = int(Status.MASS)
+ST_ESTIMATOR = int(Status.ESTIMATOR)
 # buf.status entries
 STATUS_CODE, STATUS_STEP, STATUS_INDEX = range(3)
 
@@ -142,16 +154,15 @@ class SenseBuffers(NamedTuple):
 class KernelInput(NamedTuple):
     p: np.ndarray  # plant parameters (hydroftc.engine.layout.pack_params)
     p_m: np.ndarray  # nominal-model parameters (observers, controller, IK)
-    arm_m: tuple  # ArmData of the nominal model (EKF and IK)
+    arm_m: tuple  # ArmData of the nominal model (IK; the EKF has its own in est_params)
     traj: np.ndarray
     traj_counts: np.ndarray
-    eso: tuple  # EsoDiscrete
+    eso: tuple  # EsoDiscrete (the leakage ESO; the paper's ESO has its own in est_params)
     fb: np.ndarray  # (n, 6) FBSMC gains, columns FB_*
     imp: np.ndarray  # (5, 3) impedance gains
     levant_lambdas: np.ndarray  # (order+1,) Levant gains lambda_i
     levant_line_gains: np.ndarray  # (order+1,) -lambda_i L^(1/p), nb_levant_line_gains
-    det: tuple  # DetectorParams
-    ekf: tuple  # EkfParams
+    est_params: tuple  # parameters of each estimator of the kernel's set (interface)
     config: np.ndarray  # int64 (N_CONFIG,)
     settings: np.ndarray  # float64 (N_SETTINGS,)
     sig_off: np.ndarray  # int64 signal offsets
@@ -164,15 +175,13 @@ class KernelBuffers(NamedTuple):
     wm: np.ndarray  # nominal-model work
     u: np.ndarray  # (n,) valve inputs, V
     pm: np.ndarray  # (2n,) pressure-sensor readings (the array of SenseBuffers.pm), Pa
-    z: np.ndarray  # (n, 3) ESO encoder part
-    zf2: np.ndarray  # (3,)
     zl: np.ndarray  # (n, 2) leakage ESO
     lev: np.ndarray  # (n, order+1) Levant states
     imp_st: np.ndarray  # (9,) impedance filter
-    det_st: tuple  # DetectorState
-    ekf_st: tuple  # EkfState (reset by the runner)
+    est_states: tuple  # state of each estimator of the kernel's set (fresh per run)
+    est_in: tuple  # EstimatorInput: views of sig, ax, pm, u, wm and its own v0, oracle_q/qd
+    est_out: tuple  # EstimatorOutput: views of sig's *_E rows, ax's FMODEL; f2, flags own
     wk_ik: tuple  # ArmWork for inverse kinematics
-    wk_ekf: tuple  # ArmWork for the EKF
     ik_J: np.ndarray  # (3, n) IK scratch
     ik_A: np.ndarray  # (n, n)
     ik_L: np.ndarray  # (n, n)
@@ -279,28 +288,20 @@ def _actuator_states(p_m, pm, x3m):
 
 
 @jit
-def _start_estimators(mode, estimator, sig, fm, z, zj, lev, zl, ekf_x, zf2, q_ref):
-    """First control sample: every estimator starts from the first readings and the
-    reference velocity (joint mode; 0 in task mode); the IK from the encoder readings."""
-    n = z.shape[0]
+def _start_loop(mode, sig, lev, zl, q_ref, v0):
+    """First control sample: the Levant differentiator and the leakage ESO start from the
+    first readings and the reference velocity ``v0`` (joint mode; 0 in task mode, written
+    for the estimators, which start themselves at k = 0); the IK from the encoder readings."""
+    n = sig.shape[1]
     y = sig[SIG_Y]
     for j in range(n):
-        v0 = sig[SIG_X2D, j] if mode == MODE_JOINT else 0.0
-        z[j, 0] = y[j]
-        z[j, 1] = v0
-        zj[j, 0] = y[j]
-        zj[j, 1] = v0
+        v0[j] = sig[SIG_X2D, j] if mode == MODE_JOINT else 0.0
         lev[j, 0] = y[j]
-        lev[j, 1] = v0
+        lev[j, 1] = v0[j]
         if lev.shape[1] > 2 and mode == MODE_JOINT:
             lev[j, 2] = sig[SIG_DX2D, j]
         zl[j, 0] = sig[SIG_X3M, j]
-        ekf_x[j] = y[j]
-        ekf_x[n + j] = v0
-        ekf_x[2 * n + j] = 0.0
         q_ref[j] = y[j]
-    for k in range(3):
-        zf2[k] = 0.0 if estimator == EST_PASS else fm[k]
 
 
 @jit
@@ -310,18 +311,6 @@ def _levant(lev, y, h, line_gains, qd_m):
     for j in range(y.shape[0]):
         nb_levant_step_gains(lev[j], y[j], h, line_gains)
         qd_m[j] = lev[j, 1]
-
-
-@jit
-def _model_state(ms, y, qd_m, z, q, qd):
-    """Where (13) evaluates its model: the readings (measured) or the ESO's estimates."""
-    for j in range(y.shape[0]):
-        if ms == MS_MEASURED:
-            q[j] = y[j]
-            qd[j] = qd_m[j]
-        else:
-            q[j] = z[j, 0]
-            qd[j] = z[j, 1]
 
 
 @jit
@@ -354,65 +343,150 @@ def _model_force(p_m, wm, q, out):
         out[2] = ke * pen * p_m[ow + E_NZ]
 
 
-@jit
-def _eso_model(estimator, p_m, wm, sig, ax, scr, scr3, zf2):
-    """Model acceleration of the robust ESO (13)/(38) at the model state in scr's Q_C,
-    QD_C (scr's ACC); zero when another estimator feeds the loop (the unused encoder part
-    of (13) then just holds). Returns a `Status` code (MASS: M not positive definite)."""
-    acc = scr[SCR_ACC]
-    if estimator == EST_PAPER:
-        if not _model_accel(p_m, wm, scr[SCR_Q_C], scr[SCR_QD_C], sig[SIG_X3M], ax[AX_FM],
-                            zf2, scr3[SCR3_F_NET], acc):
-            return ST_MASS
-    else:
-        for j in range(acc.shape[0]):
-            acc[j] = 0.0
-    return ST_OK
+# ---- bundled estimators: the step functions of hydroftc.estimation.bundled --------------
+# (defined here because they evaluate the nominal model with this module's physics, which a
+# generated kernel specialises; parameters and states: the named tuples of bundled.py)
 
 
 @jit
-def _model_force_at_estimate(estimator, p_m, wm, z, zj, ekf_x, q_e, fmodel):
-    """Model wall force ``K_e pen(fk(q_hat)) n`` at the selected estimator's angle
-    estimate q_e (n,) rad (written), into fmodel (3,) N: the force part of (38)."""
-    for j in range(q_e.shape[0]):
-        if estimator == EST_JUMP_HOLD:
-            q_e[j] = zj[j, 0]
-        elif estimator == EST_EKF:
-            q_e[j] = ekf_x[j]
+def _eso_steps(eso, z, zf2, inp, acc, out):
+    """The shared part of the paper's ESO and the estimators that use its force part (38):
+    one step of (13)/(38) (`nb_eso_step`, with the model force ``out.f_model`` at the
+    estimator's angle estimate before the step), ``out.f2`` = the force-fault estimate."""
+    nb_eso_step(eso, z, zf2, inp.y, acc, inp.fm, out.f_model)
+    for k in range(3):
+        out.f2[k] = zf2[k]
+
+
+@jit
+def _start_eso(z, zf2, inp):
+    """The ESO (13)/(38) at the first sample: the reading, the reference velocity, no
+    encoder fault, the force fault equal to the force reading (no wall force assumed)."""
+    for j in range(z.shape[0]):
+        z[j, 0] = inp.y[j]
+        z[j, 1] = inp.v0[j]
+        z[j, 2] = 0.0
+    for k in range(3):
+        zf2[k] = inp.fm[k]
+
+
+@jit
+def paper_eso_step(P, st, inp, k, h, out):
+    """The paper's robust ESO (13)/(38) (`hydroftc.estimation.eso`): its model terms at the
+    state of ``P.model_state`` (true: the oracle fields; measured: the readings and their
+    Levant derivative; estimated: its own estimates), its model force at its own angle
+    estimate. Flags: `nb_detector_step`. Returns a `Status` code."""
+    z = st.z
+    zf2 = st.zf2
+    q_c = st.q_c
+    qd_c = st.qd_c
+    n = z.shape[0]
+    if k == 0:
+        _start_eso(z, zf2, inp)
+    ms = P.model_state[0]
+    for j in range(n):
+        if ms == MS_TRUE:
+            q_c[j] = inp.oracle_q[j]
+            qd_c[j] = inp.oracle_qd[j]
+        elif ms == MS_MEASURED:
+            q_c[j] = inp.y[j]
+            qd_c[j] = inp.qd_lev[j]
         else:
-            q_e[j] = z[j, 0]
-    _model_force(p_m, wm, q_e, fmodel)
-
-
-@jit
-def _jump_hold(det, det_st, p_m, wm, sig, ax, scr, scr3, zf2):
-    """The project's jump-hold observer (estimation/detector.py): model acceleration at
-    (y - f_hat, qd_hat), then one observer step. Returns a `Status` code."""
-    y = sig[SIG_Y]
-    q_c = scr[SCR_Q_C]
-    qd_c = scr[SCR_QD_C]
-    for j in range(y.shape[0]):
-        q_c[j] = y[j] - det_st.fhat[j]
-        qd_c[j] = det_st.zj[j, 1]
-    acc = scr[SCR_ACC]
-    if not _model_accel(p_m, wm, q_c, qd_c, sig[SIG_X3M], ax[AX_FM], zf2, scr3[SCR3_F_NET],
-                        acc):
+            q_c[j] = z[j, 0]
+            qd_c[j] = z[j, 1]
+    if not _model_accel(inp.p_m, inp.wm, q_c, qd_c, inp.x3m, inp.fm, zf2, st.f_net, st.acc):
         return ST_MASS
-    nb_jump_hold_step(det, det_st, y, acc)
+    for j in range(n):
+        q_c[j] = z[j, 0]
+    _model_force(inp.p_m, inp.wm, q_c, out.f_model)
+    _eso_steps(P.eso, z, zf2, inp, st.acc, out)
+    eso_c = P.eso.c
+    for j in range(n):
+        out.q[j] = z[j, 0]
+        out.qd[j] = z[j, 1]
+        out.f1[j] = z[j, 2]
+        c = eso_c[j]
+        out.y_hat[j] = (z[j, 0] + z[j, 2] + c * inp.y[j]) / (1.0 + c)
+    nb_detector_step(P.det, out, out.f1, out.f2)
     return ST_OK
 
 
 @jit
-def _ekf(ekf, ekf_st, arm_m, wk_ekf, p_m, wm, sig, ax, scr, zf2):
-    """The project's gravity-referenced EKF (estimation/ekf.py), with the joint torques
-    ``J_a x3`` of the pressure sensors and ``J^T (f_m - xf2_hat)`` at its angle estimate.
-    Returns a `Status` code."""
-    n = sig.shape[1]
-    q_c = scr[SCR_Q_C]
-    tau_meas = scr[SCR_TAU_MEAS]
-    tau_ext = scr[SCR_TAU_EXT]
-    x3m = sig[SIG_X3M]
-    fm = ax[AX_FM]
+def jump_hold_step(P, st, inp, k, h, out):
+    """The project's jump-hold observer (estimation/detector.py) with the force part (38)
+    of the paper's ESO at its angle estimate (the ESO's encoder part runs with a zero model
+    input and is not used); model acceleration at (y - f_hat, qd_hat). Returns a `Status`
+    code."""
+    ds = st.det
+    zj = ds.zj
+    y = inp.y
+    n = y.shape[0]
+    if k == 0:
+        _start_eso(st.z, st.zf2, inp)
+        for j in range(n):
+            zj[j, 0] = y[j]
+            zj[j, 1] = inp.v0[j]
+    q_c = st.q_c
+    qd_c = st.qd_c
+    for j in range(n):
+        q_c[j] = zj[j, 0]
+    _model_force(inp.p_m, inp.wm, q_c, out.f_model)
+    _eso_steps(P.eso, st.z, st.zf2, inp, st.zero, out)
+    for j in range(n):
+        q_c[j] = y[j] - ds.fhat[j]
+        qd_c[j] = zj[j, 1]
+    if not _model_accel(inp.p_m, inp.wm, q_c, qd_c, inp.x3m, inp.fm, st.zf2, st.f_net,
+                        st.acc):
+        return ST_MASS
+    nb_jump_hold_step(P.det, ds, y, st.acc)
+    for j in range(n):
+        out.q[j] = zj[j, 0]
+        out.qd[j] = zj[j, 1]
+        out.f1[j] = ds.fhat[j]
+        out.y_hat[j] = out.q[j] + out.f1[j]
+    nb_detector_step(P.det, out, out.f1, out.f2)
+    return ST_OK
+
+
+@jit
+def gravity_ekf_step(P, st, inp, k, h, out):
+    """The project's gravity-referenced EKF (estimation/ekf.py; its own parameters and state
+    ``P.ekf``, ``st.ekf``), with the joint torques ``J_a x3`` of the pressure sensors and
+    ``J^T (f_m - xf2_hat)`` at its angle estimate, and the force part (38) of the paper's
+    ESO at its angle estimate. Returns a `Status` code."""
+    y = inp.y
+    n = y.shape[0]
+    ekf_x = st.ekf.x
+    if k == 0:
+        _start_eso(st.z, st.zf2, inp)
+        for j in range(n):
+            ekf_x[j] = y[j]
+            ekf_x[n + j] = inp.v0[j]
+            ekf_x[2 * n + j] = 0.0
+    q_c = st.q_c
+    for j in range(n):
+        q_c[j] = ekf_x[j]
+    _model_force(inp.p_m, inp.wm, q_c, out.f_model)
+    _eso_steps(P.eso, st.z, st.zf2, inp, st.zero, out)
+    code = _ekf(P.ekf, st.ekf, P.arm, st.wk, inp.p_m, inp.wm, y, inp.x3m, inp.fm, st.zf2,
+                q_c, st.tau_meas, st.tau_ext)
+    if code != ST_OK:
+        return code
+    for j in range(n):
+        out.q[j] = ekf_x[j]
+        out.qd[j] = ekf_x[n + j]
+        out.f1[j] = ekf_x[2 * n + j]
+        out.y_hat[j] = out.q[j] + out.f1[j]
+    nb_detector_step(P.det, out, out.f1, out.f2)
+    return ST_OK
+
+
+@jit
+def _ekf(ekf, ekf_st, arm_m, wk_ekf, p_m, wm, y, x3m, fm, zf2, q_c, tau_meas, tau_ext):
+    """One step of the EKF (estimation/ekf.py) with the joint torques ``J_a x3`` of the
+    pressure sensors and ``J^T (f_m - xf2_hat)`` at its angle estimate. Returns a `Status`
+    code."""
+    n = y.shape[0]
     for j in range(n):
         q_c[j] = ekf_st.x[j]
     kinematics(p_m, wm, q_c)
@@ -425,50 +499,57 @@ def _ekf(ekf, ekf_st, arm_m, wk_ekf, p_m, wm, sig, ax, scr, zf2):
         for k in range(3):
             v += wm[oj + k * n + j] * (fm[k] - zf2[k])
         tau_ext[j] = v
-    if not nb_ekf_step(ekf, ekf_st, arm_m, wk_ekf, sig[SIG_Y], tau_meas, tau_ext):
+    if not nb_ekf_step(ekf, ekf_st, arm_m, wk_ekf, y, tau_meas, tau_ext):
         return ST_MASS
     return ST_OK
 
 
 @jit
-def _select(eso_c, estimator, sig, z, zj, fhat, ekf_x):
-    """The estimates that feed the loop: q_hat, qd_hat, fault_hat, y_hat (rows of sig) of
-    the selected estimator (eso_c: (n,) output weights c of the ESO's y_hat)."""
-    n = z.shape[0]
-    y = sig[SIG_Y]
+def passthrough_step(P, st, inp, k, h, out):
+    """No observer: the estimates are the readings and their Levant derivative, zero
+    encoder and force faults. ``out.f_model``: the model wall force at the first reading
+    (what the kernel reported before the estimator interface). Returns a `Status` code."""
+    n = inp.y.shape[0]
+    if k == 0:
+        _model_force(inp.p_m, inp.wm, inp.y, st.f_model)
     for j in range(n):
-        if estimator == EST_PASS:
-            sig[SIG_Q_E, j] = y[j]
-            sig[SIG_QD_E, j] = sig[SIG_QD_M, j]
-            sig[SIG_F1_E, j] = 0.0
-            sig[SIG_Y_E, j] = y[j]
-        elif estimator == EST_EKF:
-            sig[SIG_Q_E, j] = ekf_x[j]
-            sig[SIG_QD_E, j] = ekf_x[n + j]
-            sig[SIG_F1_E, j] = ekf_x[2 * n + j]
-            sig[SIG_Y_E, j] = sig[SIG_Q_E, j] + sig[SIG_F1_E, j]
-        elif estimator == EST_JUMP_HOLD:
-            sig[SIG_Q_E, j] = zj[j, 0]
-            sig[SIG_QD_E, j] = zj[j, 1]
-            sig[SIG_F1_E, j] = fhat[j]
-            sig[SIG_Y_E, j] = sig[SIG_Q_E, j] + sig[SIG_F1_E, j]
-        else:
-            sig[SIG_Q_E, j] = z[j, 0]
-            sig[SIG_QD_E, j] = z[j, 1]
-            sig[SIG_F1_E, j] = z[j, 2]
-            c = eso_c[j]
-            sig[SIG_Y_E, j] = (z[j, 0] + z[j, 2] + c * y[j]) / (1.0 + c)
+        out.q[j] = inp.y[j]
+        out.qd[j] = inp.qd_lev[j]
+        out.f1[j] = 0.0
+        out.y_hat[j] = inp.y[j]
+    for c in range(3):
+        out.f2[c] = 0.0
+        out.f_model[c] = st.f_model[c]
+    nb_detector_step(P.det, out, out.f1, out.f2)
+    return ST_OK
+
+
+# ---- estimator dispatch (a generated kernel replaces this block for its estimator set) ----
+@jit
+def _estimate(eid, params, states, inp, k, h, out):
+    """Step estimator ``eid`` of the kernel's set (`ESTIMATOR_SET` here) at sample k."""
+    if eid == 0:
+        return paper_eso_step(params[0], states[0], inp, k, h, out)
+    if eid == 1:
+        return jump_hold_step(params[1], states[1], inp, k, h, out)
+    if eid == 2:
+        return gravity_ekf_step(params[2], states[2], inp, k, h, out)
+    if eid == 3:
+        return passthrough_step(params[3], states[3], inp, k, h, out)
+    return ST_ESTIMATOR
+# ---- end of estimator dispatch ----
 
 
 @jit
-def _reconfigure(cfg, estimator, sig, ax, zf2, q_c, qd_c):
-    """The switch of Fig. 2: estimated or measured angle, velocity, force to the controller."""
+def _reconfigure(cfg, sig, ax, f2_hat, q_c, qd_c):
+    """The switch of Fig. 2: estimated or measured angle, velocity, force to the controller
+    (the estimated force: the reading minus the force-fault estimate ``f2_hat``)."""
     for j in range(q_c.shape[0]):
         q_c[j] = sig[SIG_Q_E, j] if cfg[C_RQ] else sig[SIG_Y, j]
         qd_c[j] = sig[SIG_QD_E, j] if cfg[C_RQD] else sig[SIG_QD_M, j]
-    use_est = cfg[C_RF] != 0 and estimator != EST_PASS
+    use_est = cfg[C_RF] != 0
     for k in range(3):
-        ax[AX_FC, k] = ax[AX_FM, k] - zf2[k] if use_est else ax[AX_FM, k]
+        ax[AX_FC, k] = ax[AX_FM, k] - f2_hat[k] if use_est else ax[AX_FM, k]
 
 
 @jit
@@ -596,6 +677,7 @@ def _save_row(inp, buf, row, mode):
     out = buf.out
     sig = buf.sig
     ax = buf.ax
+    eout = buf.est_out
     n = buf.u.shape[0]
     b = inp.sig_off
     p = inp.p
@@ -611,7 +693,7 @@ def _save_row(inp, buf, row, mode):
         out[row, b[S.S_QDM] + j] = sig[SIG_QD_M, j]
         out[row, b[S.S_F1] + j] = sig[SIG_F1, j]
         out[row, b[S.S_F1E] + j] = sig[SIG_F1_E, j]
-        out[row, b[S.S_DET] + j] = buf.det_st.flag[j]
+        out[row, b[S.S_DET] + j] = eout.flag[j]
         out[row, b[S.S_P1] + j] = x[2 * n + j]
         out[row, b[S.S_P2] + j] = x[3 * n + j]
         out[row, b[S.S_P1M] + j] = buf.pm[j]
@@ -625,7 +707,7 @@ def _save_row(inp, buf, row, mode):
         _, _, xl, _ = x3_terms(p, j, x[j], x[n + j], x[2 * n + j], x[3 * n + j], 1.0)
         out[row, b[S.S_LEAK] + j] = xl
         out[row, b[S.S_LEAKE] + j] = buf.zl[j, 1]
-    zf2 = buf.zf2
+    zf2 = eout.f2
     for k in range(3):
         out[row, b[S.S_F] + k] = F[k]
         out[row, b[S.S_FM] + k] = ax[AX_FM, k]
@@ -637,7 +719,7 @@ def _save_row(inp, buf, row, mode):
         out[row, b[S.S_X] + k] = X[k]
         out[row, b[S.S_XD] + k] = ax[AX_XD, k]
         out[row, b[S.S_XREF] + k] = ax[AX_XREF, k] if mode == MODE_TASK else ax[AX_XD, k]
-    out[row, b[S.S_FDET]] = buf.det_st.force_flag[0]
+    out[row, b[S.S_FDET]] = eout.force_flag[0]
 
 
 @jit
@@ -667,32 +749,27 @@ def run_loop(inp, buf, step0, step1, row0):
     n_steps = cfg[C_STEPS]
     h = dt * ctrl_every
     mode = cfg[C_MODE]
-    estimator = cfg[C_ESTIMATOR]
-    ms = cfg[C_MODEL_STATE]
+    eid = cfg[C_ESTIMATOR]
+    oracle = cfg[C_ORACLE] != 0
     # parameters of the nominal model, the estimators and the controllers
     p_m = inp.p_m
     arm_m = inp.arm_m
     traj = inp.traj
     traj_counts = inp.traj_counts
     eso = inp.eso
-    eso_c = eso.c
-    det = inp.det
-    ekf = inp.ekf
+    est_params = inp.est_params
     fb = inp.fb
     imp = inp.imp
     line_gains = inp.levant_line_gains
     # loop state
     u = buf.u
-    z = buf.z
-    zf2 = buf.zf2
     zl = buf.zl
     lev = buf.lev
     imp_st = buf.imp_st
-    det_st = buf.det_st
-    zj = det_st.zj
-    fhat = det_st.fhat
-    ekf_st = buf.ekf_st
-    ekf_x = ekf_st.x
+    est_states = buf.est_states
+    einp = buf.est_in
+    eout = buf.est_out
+    f2_hat = eout.f2
     mem = buf.mem
     # signals of the last control step, scratch and work
     pm = buf.pm
@@ -702,7 +779,6 @@ def run_loop(inp, buf, step0, step1, row0):
     scr3 = buf.scr3
     wm = buf.wm
     wk_ik = buf.wk_ik
-    wk_ekf = buf.wk_ekf
     ik_J = buf.ik_J
     ik_A = buf.ik_A
     ik_L = buf.ik_L
@@ -726,31 +802,17 @@ def run_loop(inp, buf, step0, step1, row0):
                    sig[SIG_F1], ax[AX_F2])
             _actuator_states(p_m, pm, x3m)
             if first:
-                _start_estimators(mode, estimator, sig, fm, z, zj, lev, zl, ekf_x, zf2,
-                                  mem[MEM_Q_REF])
-            # ---- estimate --------------------------------------------------------------
+                _start_loop(mode, sig, lev, zl, mem[MEM_Q_REF], einp.v0)
+            # ---- estimate (the variant's estimator; plant truth only for oracles) -------
             _levant(lev, y, h, line_gains, qd_m)
-            if ms == MS_TRUE:
-                _oracle_state(buf.x, q_c, qd_c)
-            else:
-                _model_state(ms, y, qd_m, z, q_c, qd_c)
-            code = _eso_model(estimator, p_m, wm, sig, ax, scr, scr3, zf2)
-            if code == ST_OK:
-                _model_force_at_estimate(estimator, p_m, wm, z, zj, ekf_x, sig[SIG_Q_E],
-                                         ax[AX_FMODEL])
-                if estimator != EST_PASS:
-                    nb_eso_step(eso, z, zf2, y, scr[SCR_ACC], fm, ax[AX_FMODEL])
-                if estimator == EST_JUMP_HOLD:
-                    code = _jump_hold(det, det_st, p_m, wm, sig, ax, scr, scr3, zf2)
-                elif estimator == EST_EKF:
-                    code = _ekf(ekf, ekf_st, arm_m, wk_ekf, p_m, wm, sig, ax, scr, zf2)
+            if oracle:
+                _oracle_state(buf.x, einp.oracle_q, einp.oracle_qd)
+            code = _estimate(eid, est_params, est_states, einp, step // ctrl_every, h, eout)
             if code != ST_OK:
                 _fail(status, t_fail, code, step, t)
                 break
-            # ---- select, detect, reconfigure -------------------------------------------
-            _select(eso_c, estimator, sig, z, zj, fhat, ekf_x)
-            nb_detector_step(det, det_st, sig[SIG_F1_E], zf2)
-            _reconfigure(cfg, estimator, sig, ax, zf2, q_c, qd_c)
+            # ---- reconfigure ------------------------------------------------------------
+            _reconfigure(cfg, sig, ax, f2_hat, q_c, qd_c)
             # ---- outer loop (task mode) --------------------------------------------------
             if mode == MODE_TASK:
                 code = _outer_loop(imp, imp_st, arm_m, wk_ik, cfg, st, h, sig, ax, mem, scr,

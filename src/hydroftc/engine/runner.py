@@ -14,6 +14,7 @@ variants read a plant-true quantity.
 
 from __future__ import annotations
 
+import copy
 import json
 import time as _time
 from collections.abc import Callable
@@ -32,9 +33,14 @@ from ..control.trajectories import (
 from ..engine import codegen
 from ..engine.layout import make_work, pack_params
 from ..engine.status import Status
-from ..estimation.detector import JumpHoldGains, make_detector
-from ..estimation.ekf import EkfGains, make_ekf, reset
-from ..estimation.eso import MODEL_STATES, EsoGains, LeakageGains, discretise_eso
+from ..estimation.ekf import EkfGains
+from ..estimation.eso import EsoGains, LeakageGains, discretise_eso
+from ..estimation.interface import (
+    EstimatorContext,
+    EstimatorInput,
+    EstimatorOutput,
+    get_estimator,
+)
 from ..estimation.levant import levant_gains, nb_levant_line_gains
 from ..faults import FAULT_STATE_COLS, fault_row, noise_keys, pressure_channel
 from ..model.arm import make_arm_work
@@ -51,7 +57,6 @@ from ..scenario import (
     fault_joint,
     is_oracle,
     load_scenario,
-    resolved_model_state,
 )
 from . import kernel as K
 from . import signals as S
@@ -163,6 +168,13 @@ class SimulationSetup:
     width: int
     ekf_gains: EkfGains
     loop: Callable | None = None  # the compiled run_loop (a generated kernel's, or generic)
+    estimators: tuple[str, ...] = K.ESTIMATOR_SET  # the kernel's estimator set
+    est_states: dict | None = None  # variant -> tuple of initial estimator states
+
+    def estimator_params(self, variant: str, name: str | None = None):
+        """The parameters of estimator ``name`` (default: the variant's) in its input."""
+        name = self.scenario.variants[variant].estimator if name is None else name
+        return self.inputs[variant].est_params[self.estimators.index(name)]
 
 
 def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = None,
@@ -203,19 +215,14 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
                     c.x3d_filter_tau_s)
     im = sc.impedance
     imp = ImpedanceGains(*(np.full(3, v) for v in (im.D, im.B, im.K, im.KP, im.KI))).array()
-    jh = sc.jump_hold
     assumed = sc.estimator_assumptions
     sigma_enc_assumed = np.deg2rad(assumed.encoder_noise_deg)
-    det_params, _ = make_detector(
-        JumpHoldGains(jh.omega, jh.k_sigma, np.deg2rad(jh.r_min_deg), jh.n_confirm,
-                      jh.force_threshold_N), sigma_enc_assumed, h, n, assumed.force_noise_N)
     wall_plant = _wall(sc, plant=True).array()
     wall_model = _wall(sc, plant=False).array()
     off, width = S.offsets(n)
     ek = sc.ekf
     ekf_gains = EkfGains(sigma_a=ek.sigma_a, sigma_f=ek.sigma_f,
                          jacobian_every=ek.jacobian_every)
-    ekf_params, _ = make_ekf(ekf_gains, sigma_enc_assumed, h, n, model.arm.data)
     # one noise stream per sensor channel: encoders (n), pressures P1, P2 (2n), force (3)
     # then one per fault row (kind "noise"); the first 3n + 3 do not depend on the faults
     keys = noise_keys(sc.noise.seed, 3 * n + 3 + len(sc.faults))
@@ -232,20 +239,29 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
     faults = _fault_table(sc, model.joint_names)
     inputs = {}
     names = [variant] if variant is not None else list(sc.variants)
+    # the kernel's estimator set: the bundled ones, then the plug-ins the variants use
+    plugins = sorted({sc.variants[v].estimator for v in names} - set(K.ESTIMATOR_SET))
+    est_set = K.ESTIMATOR_SET + tuple(plugins)
+    specs = [get_estimator(e) for e in est_set]
+    est_states = {}
     for name in names:
         v = sc.variants[name]
-        est = K.ESTIMATORS[v.estimator]
+        ctx = EstimatorContext(scenario=sc, model=model, p_m=p_model, n=n, h=h,
+                               sigma_enc=float(sigma_enc_assumed),
+                               sigma_force=float(assumed.force_noise_N), variant=v)
+        made = [_make_estimator(spec, ctx) for spec in specs]
+        est_states[name] = tuple(m[1] for m in made)
         fbk = 1 if v.feedback == "estimated" else 0
         cfg = np.zeros(K.N_CONFIG, dtype=np.int64)
         cfg[K.C_STEPS] = n_steps
         cfg[K.C_CTRL_EVERY] = t.ctrl_every
         cfg[K.C_SAVE_EVERY] = t.save_every
         cfg[K.C_MODE] = K.MODE_JOINT if sc.trajectory.mode == "joint" else K.MODE_TASK
-        cfg[K.C_MODEL_STATE] = MODEL_STATES[resolved_model_state(v, ob)]
+        cfg[K.C_ORACLE] = 1 if is_oracle(v, ob) else 0
         cfg[K.C_RQ] = cfg[K.C_RQD] = cfg[K.C_RF] = fbk
         cfg[K.C_X3D] = X3D_DOT_METHODS[c.x3d_dot]
         cfg[K.C_IK_ITERS] = 3
-        cfg[K.C_ESTIMATOR] = est
+        cfg[K.C_ESTIMATOR] = est_set.index(v.estimator)
         st = np.zeros(K.N_SETTINGS)
         st[K.R_DT] = t.dt
         st[K.R_IK_MU] = 1e-4
@@ -256,37 +272,67 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
         st[K.R_STEPS_PER_S] = steps_per_s
         inputs[name] = K.KernelInput(
             p_plant, p_model, model.arm.data, traj, counts, eso_d, fb.array(), imp,
-            lam, line_gains, det_params, ekf_params, cfg, st, off,
+            lam, line_gains, tuple(m[0] for m in made), cfg, st, off,
             K.SenseInput(p_plant, faults, keys, sigma))
     n_save = n_steps // t.save_every + 1
-    mod = codegen.generated_kernel(p_plant, p_model) if kernel == "generated" else K
+    mod = codegen.kernel_module(p_plant, p_model, est_set, generated=kernel == "generated")
     return SimulationSetup(sc, plant, model, n_steps, n_save, x0, inputs, width, ekf_gains,
-                           mod.run_loop)
+                           mod.run_loop, est_set, est_states)
 
 
-def _buffers(setup: SimulationSetup, inp) -> K.KernelBuffers:
+def _make_estimator(spec, ctx: EstimatorContext) -> tuple:
+    try:
+        made = spec.make(ctx)
+    except ScenarioError:
+        raise
+    except Exception as err:  # a plug-in's make: say whose
+        raise ScenarioError(f"variants.{_variant_name(ctx)}.estimator: {spec.name!r}: its "
+                            f"make failed ({type(err).__name__}: {err})") from err
+    if not (isinstance(made, tuple) and len(made) == 2):
+        raise ScenarioError(f"variants.{_variant_name(ctx)}.estimator: {spec.name!r}: make "
+                            "must return (params, state)")
+    return made
+
+
+def _variant_name(ctx: EstimatorContext) -> str:
+    for k, v in ctx.scenario.variants.items():
+        if v is ctx.variant:
+            return k
+    return "?"
+
+
+def _buffers(setup: SimulationSetup, inp, variant: str | None = None) -> K.KernelBuffers:
+    """Fresh buffers for a run of input ``inp`` (of ``variant``: found by identity when
+    not given), with fresh copies of its estimators' initial states."""
+    if variant is None:
+        variant = next(k for k, v in setup.inputs.items() if v is inp)
     n = setup.model.arm.n
     N = setup.model.arm.n_links
-    _, det_state = make_detector(JumpHoldGains(), 0.0, 1e-3, n)
-    sc = setup.scenario
-    _, ekf_state = make_ekf(setup.ekf_gains, np.deg2rad(sc.estimator_assumptions
-                                                        .encoder_noise_deg),
-                            sc.time.dt * sc.time.ctrl_every, n, setup.model.arm.data)
-    # covariance only: the kernel sets the EKF's state from the first readings
-    reset(ekf_state, np.zeros(n), np.zeros(n), np.deg2rad(sc.ekf.fault_prior_deg) ** 2)
     order = inp.levant_lambdas.shape[0] - 1
     z = np.zeros
     x = setup.x0.copy()
     wp = make_work(inp.p)
+    wm = make_work(inp.p_m)
     pm = z(2 * n)
+    u = z(n)
+    sig = z((K.N_SIG, n))
+    ax = z((K.N_AX, 3))
     sense = K.SenseBuffers(x=x, wp=wp, fault_state=z(FAULT_STATE_COLS * inp.sense.faults.shape[0]), pm=pm,
                            fp=z(2 * n))
+    nan = np.full(n, np.nan)
+    est_in = EstimatorInput(
+        y=sig[K.SIG_Y], qd_lev=sig[K.SIG_QD_M], pm=pm, x3m=sig[K.SIG_X3M], fm=ax[K.AX_FM],
+        u=u, v0=z(n), p_m=inp.p_m, wm=wm, oracle_q=nan, oracle_qd=nan.copy())
+    est_out = EstimatorOutput(
+        q=sig[K.SIG_Q_E], qd=sig[K.SIG_QD_E], f1=sig[K.SIG_F1_E], y_hat=sig[K.SIG_Y_E],
+        f2=z(3), f_model=ax[K.AX_FMODEL], flag=z(n), force_flag=z(1))
     return K.KernelBuffers(
-        x=x, wp=wp, wm=make_work(inp.p_m), u=z(n), pm=pm, z=z((n, 3)), zf2=z(3),
-        zl=z((n, 2)), lev=z((n, order + 1)), imp_st=z(9), det_st=det_state,
-        ekf_st=ekf_state, wk_ik=make_arm_work(N, n), wk_ekf=make_arm_work(N, n),
+        x=x, wp=wp, wm=wm, u=u, pm=pm,
+        zl=z((n, 2)), lev=z((n, order + 1)), imp_st=z(9),
+        est_states=copy.deepcopy(setup.est_states[variant]), est_in=est_in, est_out=est_out,
+        wk_ik=make_arm_work(N, n),
         ik_J=z((3, n)), ik_A=z((n, n)), ik_L=z((n, n)), mem=z((K.N_MEM, n)),
-        sig=z((K.N_SIG, n)), ax=z((K.N_AX, 3)), scr=z((K.N_SCR, n)), scr3=z((K.N_SCR3, 3)),
+        sig=sig, ax=ax, scr=z((K.N_SCR, n)), scr3=z((K.N_SCR3, 3)),
         out=np.full((setup.n_save, setup.width), np.nan),
         status=np.zeros(3, dtype=np.int64), t_fail=z(1), sense=sense)
 
@@ -308,7 +354,7 @@ def run_variant(setup: SimulationSetup, name: str,
     with status ``"interrupted"`` and the time reached in ``time``.
     """
     inp = setup.inputs[name]
-    buf = _buffers(setup, inp)
+    buf = _buffers(setup, inp, name)
     loop = setup.loop
     K.run_kernel(inp, buf, 0, 0, 0, loop)  # compile (or load the cache) outside the timing
     chunk = max(1, setup.n_steps // 50)
@@ -333,7 +379,7 @@ def run_variant(setup: SimulationSetup, name: str,
         return {"out": buf.out[:max(row, 1)], "rows": row, "status": st.label, "code": st,
                 "message": f"{st.message} at t = {t_int:.6g} s", "time": t_int,
                 "wall_time_s": wall}
-    st = Status(int(buf.status[K.STATUS_CODE]))
+    st = Status.of(int(buf.status[K.STATUS_CODE]))
     if st is Status.OK:
         message = st.message
         t_fail = None

@@ -21,6 +21,15 @@ class Status(IntEnum):
     IK = 3
     MASS = 4
     INTERRUPTED = 5  # set by the runner only (Ctrl-C between kernel chunks)
+    ESTIMATOR = 6  # an estimator's step returned a code that is no other Status
+
+    @classmethod
+    def of(cls, code: int) -> Status:
+        """The Status of a kernel code (an unknown code, from a plug-in estimator: ESTIMATOR)."""
+        try:
+            return cls(int(code))
+        except ValueError:
+            return cls.ESTIMATOR
 
     @property
     def message(self) -> str:
@@ -42,4 +51,5 @@ _MESSAGES = {
     Status.IK: "inverse kinematics failed (target out of reach)",
     Status.MASS: "mass matrix not positive definite",
     Status.INTERRUPTED: "interrupted",
+    Status.ESTIMATOR: "the estimator's step reported a failure",
 }

@@ -30,6 +30,8 @@ Register with `register_estimator` (`EstimatorSpec`); `get_estimator` and
 from __future__ import annotations
 
 import importlib
+import os
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -88,6 +90,7 @@ class EstimatorContext:
     h: float  # control period, s
     sigma_enc: float  # encoder noise the estimators assume (rad, estimator_assumptions)
     sigma_force: float  # force noise the estimators assume, N
+    variant: Any = None  # hydroftc.scenario.Variant being built (None: outside a variant)
 
 
 @dataclass(frozen=True)
@@ -95,21 +98,50 @@ class EstimatorSpec:
     """A registered estimator.
 
     step: the compiled step function (signature in the module docstring), defined at module
-    level so that the generated kernel can import it by ``step.__module__`` and its name.
+    level so that the generated kernel can import it by ``step.__module__`` and its name;
+    or the string ``"module:name"`` naming it (resolved when a kernel is built: the
+    bundled specs name the steps in `hydroftc.engine.kernel` this way, so that the
+    estimation layer does not import the engine).
     make: ``make(ctx: EstimatorContext) -> (params, state)``; the state is a fresh value
     per run (the kernel mutates it).
     oracle: whether it reads the oracle fields (then its variants are labelled oracle).
+    model_state: whether it follows the variant's ``model_state`` (``observer.model_state``
+    unless the variant sets it; like the paper's ESO): its variants are labelled oracle
+    when that is ``"true"``.
     """
 
     name: str
-    step: Callable
+    step: Callable | str
     make: Callable[[EstimatorContext], tuple]
     description: str = ""
     oracle: bool = False
+    model_state: bool = False
+
+    @property
+    def in_kernel(self) -> bool:
+        """A bundled step defined in `hydroftc.engine.kernel` (a generated kernel has its own
+        copy, over its specialised physics); a plug-in's step is imported."""
+        return self.import_path[0] == KERNEL_MODULE
+
+    def resolve_step(self) -> Callable:
+        """The step function (imported when `step` names it)."""
+        if isinstance(self.step, str):
+            mod, attr = self.import_path
+            fn = getattr(importlib.import_module(mod), attr, None)
+            if fn is None:
+                raise ValueError(f"estimator {self.name!r}: {mod} has no {attr}")
+            return fn
+        return self.step
 
     @property
     def import_path(self) -> tuple[str, str]:
         """(module, attribute) by which a generated kernel imports the step function."""
+        if isinstance(self.step, str):
+            mod, sep, attr = self.step.partition(":")
+            if not (sep and mod and attr.isidentifier()) or mod == "__main__":
+                raise ValueError(f"estimator {self.name!r}: step {self.step!r} is not "
+                                 "'module:name' of an importable module")
+            return mod, attr
         mod = self.step.__module__
         attr = getattr(self.step, "__name__", None) or self.step.py_func.__name__
         if mod == "__main__":
@@ -120,17 +152,35 @@ class EstimatorSpec:
         return mod, attr
 
 
+KERNEL_MODULE = "hydroftc.engine.kernel"
+#: Environment variable: modules (comma-separated) imported before a registry lookup, so
+#: that a process started by a sweep (spawned workers) registers the same plug-ins.
+#: `register_estimator` appends a plug-in's module to it.
+MODULES_ENV = "HYDROFTC_ESTIMATOR_MODULES"
+
 _REGISTRY: dict[str, EstimatorSpec] = {}
 
 
 def register_estimator(spec: EstimatorSpec, *, replace: bool = False) -> EstimatorSpec:
-    """Make ``spec.name`` usable as ``estimator = "NAME"`` in a variant."""
+    """Make ``spec.name`` usable as ``estimator = "NAME"`` in a variant (a name taken by
+    another spec is refused unless ``replace``; the bundled names always are)."""
+    if "hydroftc.estimation.bundled" not in sys.modules:
+        _load_bundled()  # the bundled names first (and never replaced by a plug-in)
     if not spec.name.isidentifier():
         raise ValueError(f"estimator name {spec.name!r}: use letters, digits and _")
-    if spec.name in _REGISTRY and not replace and _REGISTRY[spec.name] is not spec:
+    old = _REGISTRY.get(spec.name)
+    if old is not None and old is not spec and (
+            not replace or (old.in_kernel and not spec.in_kernel)):
         raise ValueError(f"estimator {spec.name!r} is already registered")
-    spec.import_path  # noqa: B018 - fails early when the kernel could not import it
+    if not callable(spec.make):
+        raise ValueError(f"estimator {spec.name!r}: make must be a function of an "
+                         "EstimatorContext returning (params, state)")
+    mod, _ = spec.import_path  # fails early when a kernel could not import it
     _REGISTRY[spec.name] = spec
+    if mod != KERNEL_MODULE:
+        mods = [m for m in os.environ.get(MODULES_ENV, "").split(",") if m]
+        if mod not in mods:
+            os.environ[MODULES_ENV] = ",".join([*mods, mod])
     return spec
 
 
@@ -151,5 +201,9 @@ def estimator_names() -> list[str]:
 
 
 def _load_bundled() -> None:
-    # the bundled estimators register themselves on import (hydroftc.estimation.bundled)
+    # the bundled estimators register themselves on import (hydroftc.estimation.bundled);
+    # plug-in modules named in $HYDROFTC_ESTIMATOR_MODULES too (spawned sweep workers)
     importlib.import_module("hydroftc.estimation.bundled")
+    for mod in os.environ.get(MODULES_ENV, "").split(","):
+        if mod and mod not in sys.modules:
+            importlib.import_module(mod)

@@ -1,0 +1,178 @@
+"""Issue 13 item 3: the estimator interface (hydroftc.estimation.interface).
+
+A user's estimator (a compiled step function with the interface's signature, its params
+and state, registered under a name) runs in a variant without editing the kernel; the
+bundled estimators go through the same interface (their results are unchanged:
+tests/test_kernel_equivalence.py).
+"""
+
+import ast
+import inspect
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import plugin_estimator  # noqa: F401  (registers the test plug-ins)
+from hydroftc import load_scenario, simulate
+from hydroftc.engine import codegen
+from hydroftc.engine import kernel as K
+from hydroftc.engine.runner import build_setup
+from hydroftc.engine.status import Status
+from hydroftc.estimation import (
+    EstimatorInput,
+    EstimatorSpec,
+    estimator_names,
+    get_estimator,
+    jit,
+    register_estimator,
+)
+from hydroftc.scenario import ScenarioError, is_oracle
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+STEP = {"sensor": "encoder", "channel": 1, "kind": "step", "onset_s": 0.1, "magnitude": 2.0}
+
+
+@pytest.fixture(scope="module")
+def plugin_runs():
+    """case1 with an encoder step at 0.1 s: the bundled passthrough and the test plug-ins
+    in one scenario (one kernel for the set bundled + plug-ins)."""
+    if str(EXAMPLES) not in sys.path:
+        sys.path.insert(0, str(EXAMPLES))
+    import my_estimator  # noqa: F401
+
+    est = ("passthrough", "copy_passthrough", "oracle_probe", "oracle_probe_labelled",
+           "failing", "alpha_beta")
+    sc = load_scenario("case1").replace(
+        faults=[STEP], variants={e: {"estimator": e, "feedback": "estimated"} for e in est},
+        **{"time.save_every": 10})
+    setup = build_setup(sc, t_end=0.3)
+    return sc, setup, simulate(sc, t_end=0.3)
+
+
+def test_a_plugin_passthrough_reproduces_the_bundled_one_exactly(plugin_runs):
+    _, setup, ds = plugin_runs
+    assert setup.estimators[:4] == K.ESTIMATOR_SET
+    assert set(setup.estimators[4:]) == {"copy_passthrough", "oracle_probe",
+                                         "oracle_probe_labelled", "failing", "alpha_beta"}
+    a, b = ds.sel(variant="passthrough"), ds.sel(variant="copy_passthrough")
+    for name in ds.data_vars:
+        if name in ("message",):
+            continue
+        assert np.array_equal(a[name].values, b[name].values, equal_nan=True), name
+
+
+def test_the_oracle_fields_are_filled_only_for_oracle_variants(plugin_runs):
+    sc, _, ds = plugin_runs
+    assert not is_oracle(sc.variants["oracle_probe"], sc.observer)
+    assert is_oracle(sc.variants["oracle_probe_labelled"], sc.observer)
+    assert json.loads(ds.attrs["variant_oracle"])["oracle_probe_labelled"] is True
+    probe = ds.sel(variant="oracle_probe")
+    assert np.all(np.isnan(probe.q_est.values))  # NaN: no plant truth without the label
+    labelled = ds.sel(variant="oracle_probe_labelled")
+    np.testing.assert_array_equal(labelled.q_est.values, labelled.q.values)
+
+
+def test_a_failing_step_stops_its_run_with_the_estimator_status(plugin_runs):
+    sc, _, ds = plugin_runs
+    st = json.loads(ds.attrs["status"])["failing"]
+    assert st["status"] == "diverged" and "estimator" in st["message"]
+    assert int(ds.status.sel(variant="failing")) == int(Status.ESTIMATOR)
+    h = sc.time.dt * sc.time.ctrl_every
+    assert st["time"] == pytest.approx(5 * h)  # at its sample k = 5
+    for v in ("passthrough", "alpha_beta"):
+        assert json.loads(ds.attrs["status"])[v]["status"] == "ok"
+
+
+def test_the_example_estimator_finds_an_encoder_step(plugin_runs):
+    """examples/my_estimator.py: the 2 deg step at 0.1 s is attributed to the encoder
+    within one control sample and the angle estimate follows the true angle."""
+    _, _, ds = plugin_runs
+    d = ds.sel(variant="alpha_beta")
+    t = ds.time.values
+    after = t >= 0.1 + 1e-3
+    f_est = d.fault_encoder_est.values[:, 1]
+    np.testing.assert_allclose(f_est[after], np.deg2rad(2.0), atol=np.deg2rad(0.05))
+    assert np.all(f_est[t < 0.1 - 1e-9] == 0.0)
+    assert np.all(d.fault_detected.values[after, 1] == 1.0)
+    err = np.abs(d.q_est.values[after] - d.q.values[after])
+    assert np.max(err) < np.deg2rad(0.1)
+
+
+def test_an_unknown_estimator_names_the_field_and_the_registered_ones():
+    sc = load_scenario("case1")
+    with pytest.raises(ScenarioError, match=r"variants\.no_ftc\.estimator") as err:
+        sc.replace(**{"variants.no_ftc.estimator": "jump_hodl"})
+    msg = str(err.value)
+    for name in K.ESTIMATOR_SET:
+        assert name in msg
+    assert "did you mean 'jump_hold'" in msg
+
+
+def test_registration_refuses_a_step_defined_in_main():
+    def step(P, S, inp, k, h, out):
+        return 0
+
+    step.__module__ = "__main__"
+    with pytest.raises(ValueError, match="__main__"):
+        register_estimator(EstimatorSpec("from_main", jit(step), lambda ctx: ((), ())))
+    assert "from_main" not in estimator_names()
+    with pytest.raises(ValueError, match="letters"):
+        register_estimator(EstimatorSpec("not a name", plugin_estimator.failing_step,
+                                         lambda ctx: ((), ())))
+    with pytest.raises(ValueError, match="already registered"):
+        register_estimator(EstimatorSpec("jump_hold", plugin_estimator.failing_step,
+                                         lambda ctx: ((), ())))
+
+
+def test_the_bundled_estimators_are_registered_specs_with_kernel_steps():
+    from hydroftc.estimation.bundled import BUNDLED
+
+    names = estimator_names()
+    assert tuple(names[:4]) == K.ESTIMATOR_SET == tuple(b.name for b in BUNDLED)
+    for name in K.ESTIMATOR_SET:
+        spec = get_estimator(name)
+        assert spec.in_kernel and getattr(K, spec.import_path[1]) is spec.resolve_step()
+    assert get_estimator("paper_eso").model_state
+    assert not get_estimator("copy_passthrough").in_kernel
+    with pytest.raises(KeyError, match="registered"):
+        get_estimator("nope")
+
+
+def test_the_static_trust_check_covers_the_bundled_steps():
+    """tests/test_trust.py checks every function of the kernel's source but the sensor,
+    plant, check, save and oracle stages: the bundled steps and the dispatch are among
+    them, and the interface's input holds no plant state."""
+    tree = ast.parse(inspect.getsource(K))
+    funcs = {f.name for f in tree.body if isinstance(f, ast.FunctionDef)}
+    for name in K.ESTIMATOR_SET:
+        assert get_estimator(name).import_path[1] in funcs
+    assert "_estimate" in funcs
+    assert not {"x", "wp", "p", "faults", "f1", "f2"} & set(EstimatorInput._fields)
+    # a generated dispatch for a set with plug-ins imports their steps, calls the rest
+    src = codegen.estimate_source(K.ESTIMATOR_SET + ("copy_passthrough",))
+    assert "from plugin_estimator import copy_passthrough_step as _plugin_step_4" in src
+    assert "return paper_eso_step(params[0], states[0], inp, k, h, out)" in src
+
+
+def test_bench_takes_registered_estimator_names():
+    from hydroftc.bench import ESTIMATOR_VARIANTS, bench_spec, estimator_variants
+
+    v = estimator_variants(["copy_passthrough", "jump_hold"])
+    assert v["jump_hold"] == ESTIMATOR_VARIANTS["jump_hold"]
+    assert v["copy_passthrough"] == {"label": "copy_passthrough",
+                                     "estimator": "copy_passthrough", "feedback": "estimated"}
+    assert bench_spec("case1", 1, 0, 1.0).set["variants"] == ESTIMATOR_VARIANTS
+
+
+def test_the_example_runs_through_the_fault_benchmark(tmp_path, plugin_runs):
+    """examples/bench_my_estimator.py with tiny settings (1 run per class, 0.4 s, in
+    process): the plug-in is scored next to jump_hold."""
+    import bench_my_estimator
+
+    assert bench_my_estimator.main([str(tmp_path / "b"), "--runs", "1", "--t-end", "0.4",
+                                    "--workers", "1"]) == 0
+    board = (tmp_path / "b" / "scoreboard.md").read_text()
+    assert "alpha_beta" in board and "jump_hold" in board
