@@ -501,6 +501,7 @@ def ekf_step(ekf, ekf_st, p_m, wm, y, tau_meas, tau_ext):
     return nb_ekf_step(ekf, ekf_st, mode, ok, y, tau_meas, tau_ext)
 
 
+@jit
 def jump_hold_step(P, st, inp, k, h, out):
     """The project's jump-hold observer (estimation/detector.py) with the force part (38)
     of the paper's ESO at its angle estimate (the ESO's encoder part runs with a zero model
