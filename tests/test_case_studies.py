@@ -13,21 +13,17 @@ from hydroftc.analysis.metrics import compute_metrics
 
 
 @pytest.fixture(scope="module")
-def case1_no_ftc():
-    return simulate("case1", t_end=14.0, variant="no_ftc")
-
-
-def test_case1_no_ftc_real_angle_off_by_the_fault(case1_no_ftc):
-    """Fig. 4: after the 10 deg joint-2 fault the controller tracks the faulty reading,
-    so the real angle is off the desired by the fault (mean error 12-14 s: 10 +- 1 deg)."""
-    d = case1_no_ftc.sel(variant="no_ftc", joint="joint2")
-    e = np.rad2deg(d.q - d.q_desired).where((d.time >= 12.0) & (d.time <= 14.0))
-    assert abs(abs(float(e.mean())) - 10.0) < 1.0
-
-
-@pytest.fixture(scope="module")
 def case1_ftc():
     return simulate("case1", t_end=23.0)
+
+
+def test_case1_no_ftc_real_angle_off_by_the_fault(case1_ftc):
+    """Fig. 4: after the 10 deg joint-2 fault the controller tracks the faulty reading,
+    so the real angle is off the desired by the fault (mean error 12-14 s: 10 +- 1 deg).
+    (The run of all variants serves: a run up to 14 s gives the same samples.)"""
+    d = case1_ftc.sel(variant="no_ftc", joint="joint2")
+    e = np.rad2deg(d.q - d.q_desired).where((d.time >= 12.0) & (d.time <= 14.0))
+    assert abs(abs(float(e.mean())) - 10.0) < 1.0
 
 
 def test_case1_ftc_best_reaches_the_paper_claim(case1_ftc):
@@ -122,8 +118,18 @@ def test_case2_ftc_best_meets_the_claim_over_both_phases(case2_run):
 
 
 def _cli(*args, cwd=None):
+    """The command line in a new interpreter (the smoke test of `python -m hydroftc.cli`)."""
     return subprocess.run([sys.executable, "-m", "hydroftc.cli", *args], capture_output=True,
                           text=True, cwd=cwd)
+
+
+def _cli_in_process(*args):
+    """The command line in this process (no interpreter start and imports per call)."""
+    from typer.testing import CliRunner
+
+    from hydroftc.cli import app
+
+    return CliRunner().invoke(app, [str(a) for a in args], catch_exceptions=False)
 
 
 def test_cli_run_writes_files_that_open(tmp_path):
@@ -158,8 +164,8 @@ def test_cli_invalid_scenario_exits_2_naming_the_field(tmp_path, patch, field):
     text = tomli_w.dumps(base) + "\n" + patch
     p = tmp_path / "bad.toml"
     p.write_text(text)
-    r = _cli("run", str(p), "--no-plots", "--out", str(tmp_path / "o"))
-    assert r.returncode == 2, (r.stdout, r.stderr)
+    r = _cli_in_process("run", str(p), "--no-plots", "--out", str(tmp_path / "o"))
+    assert r.exit_code == 2, (r.stdout, r.stderr)
     assert field in r.stderr
     assert "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
@@ -172,6 +178,6 @@ def test_cli_fault_on_missing_joint_exits_2(tmp_path):
     data["faults"][0]["channel"] = 5
     p = tmp_path / "bad.toml"
     p.write_text(tomli_w.dumps(data))
-    r = _cli("run", str(p), "--no-plots")
-    assert r.returncode == 2
+    r = _cli_in_process("run", str(p), "--no-plots")
+    assert r.exit_code == 2
     assert "faults.0.channel" in r.stderr
