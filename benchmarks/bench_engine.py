@@ -1,7 +1,7 @@
 """Plant RK4 step, per variant and arm, in us/step (min and median over repeats), issue 10.
 
-Variants: ``old`` = `hydroftc.model.plant.nb_rk4_step` (named tuples), ``generic`` =
-`hydroftc.engine.physics.rk4_step` (flat arrays, any n), ``generated`` = the module of
+Variants (the old named-tuple plant ``model.plant.nb_rk4_step`` is gone since issue 10's
+last step): ``generic`` = `hydroftc.engine.physics.rk4_step` (flat arrays, any n), ``generated`` = the module of
 `hydroftc.engine.codegen.generated` for the arm's structure, ``hand`` = the hand-written paper
 arm (`handwritten_paper_plant.py`, paper arm only), ``gen+fm`` = generated with
 ``fastmath={"contract", "arcp"}``. Arms: the paper arm (n = 2), planar nR
@@ -11,7 +11,7 @@ group). Cold and warm compile times of the generic and generated code are measur
 subprocesses with fresh cache folders. With ``--yardstick FILE`` the scalar case-1 yardstick
 runs in this process and the ratios to it are printed.
 
-    PYTHONPATH=src python benchmarks/bench_engine.py [--yardstick scalar_case1.py] [--no-old]
+    PYTHONPATH=src python benchmarks/bench_engine.py [--yardstick scalar_case1.py]
 """
 
 from __future__ import annotations
@@ -38,7 +38,6 @@ from hydroftc.model.arm import SerialArm  # noqa: E402
 from hydroftc.model.environment import Wall  # noqa: E402
 from hydroftc.model.hydraulics import ActuatorSpec, actuator_table  # noqa: E402
 from hydroftc.model.library import paper_3dof, paper_rotary  # noqa: E402
-from hydroftc.model.plant import make_plant_work, nb_rk4_step  # noqa: E402
 
 DT = 1e-5
 
@@ -47,12 +46,6 @@ DT = 1e-5
 def _loop(step, p, w, x, u, dt, steps):
     for _ in range(steps):
         step(p, w, x, u, dt)
-
-
-@nb.njit(nogil=True)
-def _loop_old(arm, hyd, env, pw, x, u, dt, steps):
-    for _ in range(steps):
-        nb_rk4_step(arm, hyd, env, pw, x, u, dt)
 
 
 def _rod(m, length, r=0.03):
@@ -142,7 +135,7 @@ def _check(a, b, n, what):
             raise AssertionError(f"{what}: state group {g} differs by {err:.2e} relative")
 
 
-def bench_arm(label, arm, hyd, env, q0, with_old, repeats):
+def bench_arm(label, arm, hyd, env, q0, repeats):
     n = arm.n
     p = pack_params(arm, hyd, env)
     x0 = _state(arm, hyd, q0)
@@ -160,11 +153,6 @@ def bench_arm(label, arm, hyd, env, q0, with_old, repeats):
         x = x0.copy()
         _loop(step, p, make_work(p), x, u, DT, 200)
         _check(x, ref, n, f"{label} {name}")
-    if with_old:
-        pw = make_plant_work(arm.data, n)
-        x = x0.copy()
-        _loop_old(arm.data, hyd, env, pw, x, u, DT, 200)
-        _check(x, ref, n, f"{label} old")
     # timing: about 0.1 s per repeat
     for name, step in variants.items():
         w = make_work(p)
@@ -175,12 +163,6 @@ def bench_arm(label, arm, hyd, env, q0, with_old, repeats):
         steps = int(min(max(0.1 / per, 1000), 2_000_000))
         results[name] = _time(lambda s, step=step, w=w, x=x: _loop(step, p, w, x, u, DT, s),
                               steps, repeats)
-    if with_old:
-        pw = make_plant_work(arm.data, n)
-        x = x0.copy()
-        steps = 20_000 if n <= 3 else 5_000
-        results["old"] = _time(lambda s: _loop_old(arm.data, hyd, env, pw, x, u, DT, s),
-                               steps, repeats)
     return results
 
 
@@ -233,7 +215,6 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--yardstick", type=Path, default=None,
                     help="scalar_case1.py: run in this process, report ratios to it")
-    ap.add_argument("--no-old", action="store_true", help="skip the old nb_rk4_step (slow compile)")
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--no-compile", action="store_true", help="skip the compile-time subprocesses")
     args = ap.parse_args()
@@ -252,7 +233,7 @@ def main():
     rows = []
     for label, (arm, hyd, env, q0) in arms().items():
         t0 = time.perf_counter()
-        res = bench_arm(label, arm, hyd, env, q0, not args.no_old, args.repeats)
+        res = bench_arm(label, arm, hyd, env, q0, args.repeats)
         rows.append((label, res))
         print(f"[{label}: checked and timed in {time.perf_counter() - t0:.1f} s]", flush=True)
     print()
@@ -262,7 +243,7 @@ def main():
     hdr += f" {'/yardstick':>10s}" if yard else ""
     print(hdr)
     for label, res in rows:
-        for name in ("old", "generic", "generated", "gen+fm", "hand"):
+        for name in ("generic", "generated", "gen+fm", "hand"):
             if name not in res:
                 continue
             mn, md = res[name]

@@ -44,12 +44,14 @@ def rng():
 def closed_valve_velocity(arm, tab, q0, qd0, p1, p2, dt, nstep):
     """Joint velocity ``qd[k]`` at ``t = k dt`` (k = 0..nstep) of a 1-DOF plant started at
     ``q0, qd0`` with chamber pressures ``p1, p2``, its valve closed (u = 0) and no wall: the
-    plant's own RK4 step (`hydroftc.model.plant`). Asserts that no pressure limit was hit."""
+    plant's RK4 step (the engine's `rk4_step`). Asserts that M stayed positive definite."""
+    from hydroftc.engine.layout import W_FLAG, make_work, pack_params
+    from hydroftc.engine.physics import rk4_step
     from hydroftc.model.environment import Wall
-    from hydroftc.model.plant import make_plant_work, nb_rk4_step, state_slices
+    from hydroftc.model.plant import state_slices
 
-    env = Wall(enabled=False).array()
-    pw = make_plant_work(arm.data, 1)
+    p = pack_params(arm, tab, Wall(enabled=False).array())
+    w = make_work(p)
     sl = state_slices(1)
     x = np.zeros(4)
     x[sl["q"]], x[sl["qd"]], x[sl["p1"]], x[sl["p2"]] = q0, qd0, p1, p2
@@ -57,9 +59,9 @@ def closed_valve_velocity(arm, tab, q0, qd0, p1, p2, dt, nstep):
     qd = np.empty(nstep + 1)
     qd[0] = x[sl["qd"]][0]
     for k in range(nstep):
-        nb_rk4_step(arm.data, tab, env, pw, x, u, dt)
+        rk4_step(p, w, x, u, dt)
         qd[k + 1] = x[sl["qd"]][0]
-    assert pw.flag[0] == 0
+    assert w[int(p[W_FLAG])] == 0
     return qd
 
 

@@ -104,18 +104,20 @@ def test_switch_is_the_only_difference_between_variants():
 
 
 def test_case1_metrics_converge_in_the_step_size():
-    """Case-1 metrics at dt = 1e-5 and 5e-6 agree within 2 % (joint 2, fault at 10 s)."""
+    """Case-1 metrics at dt = 1e-5 and 5e-6 agree within 2 % (joint 2, fault at 5 s: the
+    same phase of the 0.2-Hz reference as the bundled 10 s, long after the 1-s start-up
+    transient; the full-horizon version is tests/test_convergence.py, slow tier)."""
     from hydroftc.analysis.metrics import compute_metrics
 
     sc = load_scenario("case1").replace(faults=[{
-        "sensor": "encoder", "channel": 0, "kind": "step", "onset_s": 10.0,
+        "sensor": "encoder", "channel": 0, "kind": "step", "onset_s": 5.0,
         "magnitude": 10.0}], variants={
         "no_ftc": {"estimator": "paper_eso", "feedback": "measured"},
         "ftc_paper": {"estimator": "paper_eso", "feedback": "estimated"}})
     m = {}
     for dt, every in ((1e-5, 100), (5e-6, 200)):
         s = sc.replace(**{"time.dt": dt, "time.save_every": every})
-        m[dt] = compute_metrics(simulate(s, t_end=13.0))["variants"]
+        m[dt] = compute_metrics(simulate(s, t_end=8.0))["variants"]
     for v in ("no_ftc", "ftc_paper"):
         for key in ("joint_rmse_after_own_fault_deg", "fault_estimate_rmse_deg"):
             a, b = m[1e-5][v][key][0], m[5e-6][v][key][0]

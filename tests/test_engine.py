@@ -491,12 +491,10 @@ def test_generated_fastmath_contract_arcp_only():
     assert not np.all(np.isfinite(bad))
 
 
-def test_rk4_step_projects_pressures_like_the_model_plant(rng):
+def test_rk4_step_projects_pressures_onto_the_limits(rng):
     """A step from chambers at the cavitation floor and the relief, with the valve driving
     them further: generic and generated `rk4_step` end exactly on ``[p_min, p_max]`` and
-    agree with `hydroftc.model.plant.nb_rk4_step` (the kernel before issue 10) to 1e-12."""
-    from hydroftc.model.plant import make_plant_work, nb_rk4_step
-
+    agree with the model-module reference `reference_rk4` (which projects too) to 1e-12."""
     arm, hyd, env = case("paper")
     n = arm.n
     p = pack_params(arm, hyd, env)
@@ -507,8 +505,7 @@ def test_rk4_step_projects_pressures_like_the_model_plant(rng):
         x[2 * n:3 * n] = hyd[:, H_PMIN] + 1.0  # P1 just above the floor, P2 just below relief
         x[3 * n:] = hyd[:, H_PMAX] - 1.0
         u[:] = -hyd[:, H_UMAX] if trial % 2 else hyd[:, H_UMAX]
-        ref = x.copy()
-        nb_rk4_step(arm.data, hyd, env, make_plant_work(arm.data, n), ref, u, 1e-3)
+        ref = reference_rk4(arm, hyd, env, x, u, np.zeros(n), 1e-3)
         for step in (physics.rk4_step, mod.rk4_step):
             xs = x.copy()
             step(p, make_work(p), xs, u, 1e-3)

@@ -5,11 +5,13 @@ import numpy as np
 import pytest
 
 from conftest import random_arm
+from hydroftc.engine.layout import W_FLAG, make_work, pack_params, work_views
+from hydroftc.engine.physics import plant_rhs, rk4_step
 from hydroftc.engine.runner import initial_state
 from hydroftc.model.environment import Wall, nb_contact_force
 from hydroftc.model.hydraulics import actuator_table, nb_torque
 from hydroftc.model.library import paper_3dof
-from hydroftc.model.plant import make_plant_work, nb_plant_rhs, nb_rk4_step, state_slices
+from hydroftc.model.plant import state_slices
 
 
 def _force(env, X, V):
@@ -162,9 +164,9 @@ def test_initial_state_is_static_equilibrium():
     for j in range(n):
         tau = nb_torque(tab, j, q0[j], x[sl["p1"]][j], x[sl["p2"]][j])
         assert tau == pytest.approx(G[j], rel=1e-12)
-    pw = make_plant_work(model.arm.data, n)
+    p = pack_params(model.arm, tab, Wall(enabled=False).array())
     dx = np.zeros(4 * n)
-    nb_plant_rhs(model.arm.data, tab, Wall(enabled=False).array(), pw, x, np.zeros(n), dx)
+    plant_rhs(p, make_work(p), x, np.zeros(n), dx)
     np.testing.assert_allclose(dx[sl["qd"]], 0.0, atol=1e-9)
     # only leakage: P1' has the sign of P2 - P1
     dp = x[sl["p1"]] - x[sl["p2"]]
@@ -184,13 +186,17 @@ def test_plant_contact_force_enters_as_jacobian_transpose():
     x = initial_state(model, q0)
     sl = state_slices(n)
     x[sl["qd"]] = [0.1, -0.3]
-    pw = make_plant_work(model.arm.data, n)
+    p = pack_params(model.arm, tab, env)
+    w = make_work(p)
     dx = np.zeros(4 * n)
-    nb_plant_rhs(model.arm.data, tab, env, pw, x, np.array([0.1, -0.2]), dx)
+    plant_rhs(p, w, x, np.array([0.1, -0.2]), dx)
     V = model.arm.jacobian(q0) @ x[sl["qd"]]
     F, pen = _force(env, X0, V)
     assert pen == pytest.approx(2e-3)
-    np.testing.assert_allclose(pw.F, F, rtol=1e-12)
+    # relative to |F|: the engine snaps cos(pi/2) to 0 (engine.layout), so the lateral
+    # component is 0 where the unsnapped reference has 3e-15 N
+    np.testing.assert_allclose(work_views(p, w)["F"], F, rtol=1e-12,
+                               atol=1e-12 * np.abs(F).max())
     tau = np.array([nb_torque(tab, j, q0[j], x[sl["p1"]][j], x[sl["p2"]][j]) for j in range(n)])
     ref = model.arm.forward_dynamics(q0, x[sl["qd"]], tau, f_ext=F)
     free = model.arm.forward_dynamics(q0, x[sl["qd"]], tau)
@@ -208,12 +214,14 @@ def test_plant_rk4_fourth_order_convergence():
     x0 = initial_state(model, q0)
     u = np.array([0.02, -0.015])
 
+    p = pack_params(model.arm, tab, env)
+
     def sim(dt, T=0.05):
         x = x0.copy()
-        pw = make_plant_work(model.arm.data, 2)
+        w = make_work(p)
         for _ in range(int(round(T / dt))):
-            nb_rk4_step(model.arm.data, tab, env, pw, x, u, dt)
-        assert pw.flag[0] == 0
+            rk4_step(p, w, x, u, dt)
+        assert w[int(p[W_FLAG])] == 0
         return x
 
     ref = sim(5e-6)

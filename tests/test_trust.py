@@ -174,15 +174,16 @@ def test_cavitation_floor_holds_exactly():
     """Valve closed, joint driven at 5 rad/s: chamber 1 expands and its pressure falls to
     the cavitation floor p_min within ~2 ms; RK4 would step below it, the plant step
     never returns a pressure below p_min (and holds it there)."""
+    from hydroftc.engine.layout import make_work, pack_params
+    from hydroftc.engine.physics import rk4_step
     from hydroftc.model.environment import Wall
     from hydroftc.model.hydraulics import H_PMIN, actuator_table
-    from hydroftc.model.plant import make_plant_work, nb_rk4_step
 
     model = paper_3dof()
     n = model.arm.n
     hyd = actuator_table(list(model.actuators))
-    env = Wall(enabled=False).array()
-    pw = make_plant_work(model.arm.data, n)
+    p = pack_params(model.arm, hyd, Wall(enabled=False).array())
+    w = make_work(p)
     x = np.zeros(4 * n)
     x[:n] = np.deg2rad([45.0, 45.0])
     x[n:2 * n] = [5.0, 0.0]
@@ -190,7 +191,7 @@ def test_cavitation_floor_holds_exactly():
     u = np.zeros(n)
     lows = []
     for _ in range(400):
-        nb_rk4_step(model.arm.data, hyd, env, pw, x, u, 1e-5)
+        rk4_step(p, w, x, u, 1e-5)
         lows.append(x[2 * n])
     lows = np.array(lows)
     assert np.all(lows >= hyd[0, H_PMIN])

@@ -191,7 +191,7 @@ def _wall_normal(pen, vn, ke, de):
 
 @jit
 def _clip(x, lo, hi):
-    """``x`` projected onto ``[lo, hi]`` (lo tested first, as `hydroftc.model.plant.nb_rk4_step`)."""
+    """``x`` projected onto ``[lo, hi]`` (lo tested first)."""
     if x < lo:
         return lo
     if x > hi:
@@ -846,7 +846,7 @@ def rk4_step(p, w, x, u, dt):
     for j in range(m):
         x[j] += dt / 6.0 * (w[o1 + j] + 2.0 * w[o2 + j] + 2.0 * w[o3 + j] + w[o4 + j])
     # cavitation floor and relief: every returned state has p_min <= P <= p_max, Pa (the
-    # projection of hydroftc.model.plant.nb_rk4_step; the kernel's bounds check is exact)
+    # pressure limits of hydroftc.model.plant's docstring; the kernel's bounds check is exact)
     n = m // 4
     ohyd = int(p[P_HYD])
     for c in range(2 * n):
