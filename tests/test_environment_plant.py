@@ -92,16 +92,25 @@ def test_contact_friction_opposes_sliding():
 def test_passive_arm_conserves_energy(rng):
     """A passive, frictionless chain (tau = 0, D = 0) is conservative: kinetic + potential
     energy 0.5 qd^T M qd - sum m_i g.c_i stays constant along solutions of (4). RK4 over
-    SerialArm.forward_dynamics, 5 s at dt = 1e-4, random 3-joint chain."""
+    the engine's compiled (4) (`model_acceleration` with zero actuator state and force),
+    5 s at dt = 1e-4, random 3-joint chain; the energy from SerialArm."""
+    from hydroftc.engine.physics import model_acceleration
+    from hydroftc.model.library import paper_rotary
+
     arm = random_arm(rng, 3)
+    assert np.all(arm.joint_damping() == 0.0)
     q = rng.uniform(-1.0, 1.0, 3)
     qd = rng.uniform(-1.0, 1.0, 3)
-    tau = np.zeros(3)
+    zero = np.zeros(3)
     dt = 1e-4
     E0 = sum(arm.energy(q, qd))
+    p = pack_params(arm, actuator_table([paper_rotary(2e-4)] * 3), Wall(enabled=False).array())
+    w = make_work(p)
 
     def acc(q, qd):
-        return arm.forward_dynamics(q, qd, tau)
+        out = np.zeros(3)
+        model_acceleration(p, w, q, qd, zero, zero, out)
+        return out
 
     kin_seen = []
     err = 0.0
