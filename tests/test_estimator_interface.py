@@ -143,18 +143,22 @@ def test_the_bundled_estimators_are_registered_specs_with_kernel_steps():
 
 def test_the_static_trust_check_covers_the_bundled_steps():
     """tests/test_trust.py checks every function of the kernel's source but the sensor,
-    plant, check, save and oracle stages: the bundled steps and the dispatch are among
-    them, and the interface's input holds no plant state."""
+    plant, check, save and oracle stages: the bundled steps and run_loop (the dispatch) are
+    among them, and the interface's input holds no plant state."""
     tree = ast.parse(inspect.getsource(K))
     funcs = {f.name for f in tree.body if isinstance(f, ast.FunctionDef)}
     for name in K.ESTIMATOR_SET:
         assert get_estimator(name).import_path[1] in funcs
-    assert "_estimate" in funcs
+    assert "run_loop" in funcs
     assert not {"x", "wp", "p", "faults", "f1", "f2"} & set(EstimatorInput._fields)
     # a generated dispatch for a set with plug-ins imports their steps, calls the rest
-    src = codegen.estimate_source(K.ESTIMATOR_SET + ("copy_passthrough",))
-    assert "from plugin_estimator import copy_passthrough_step as _plugin_step_4" in src
-    assert "return paper_eso_step(params[0], states[0], inp, k, h, out)" in src
+    imports, dispatch = codegen.estimate_source(K.ESTIMATOR_SET + ("copy_passthrough",))
+    assert "from plugin_estimator import copy_passthrough_step as _plugin_step_4" in imports
+    assert "code = paper_eso_step(est_params[0], est_states[0], einp, kc, h, eout)" in dispatch
+    assert "code = _plugin_step_4(est_params[4], est_states[4], einp, kc, h, eout)" in dispatch
+    text = codegen.kernel_source(None, K.ESTIMATOR_SET + ("copy_passthrough",))
+    assert dispatch in text and imports in text
+    compile(text, "kernel", "exec")
 
 
 def test_bench_takes_registered_estimator_names():
@@ -176,3 +180,22 @@ def test_the_example_runs_through_the_fault_benchmark(tmp_path, plugin_runs):
                                     "--workers", "1"]) == 0
     board = (tmp_path / "b" / "scoreboard.md").read_text()
     assert "alpha_beta" in board and "jump_hold" in board
+
+
+def test_the_generic_kernel_runs_a_plugin_like_the_generated_one():
+    """kernel = "generic" (no code generation): the kernel's text with the dispatch block
+    of the set, over the generic engine physics; equal to the generated kernel to 1e-12."""
+    from hydroftc.engine import runner
+
+    sc = load_scenario("case1").replace(
+        faults=[STEP], variants={"cp": {"estimator": "copy_passthrough",
+                                        "feedback": "estimated"}},
+        **{"time.save_every": 10})
+    out = {}
+    for kernel in ("generated", "generic"):
+        setup = runner.build_setup(sc, t_end=0.15, kernel=kernel)
+        assert setup.loop.__module__.startswith("hydroftc_kernel_")  # a written module
+        out[kernel] = runner.run_variant(setup, "cp")
+    a, b = out["generated"], out["generic"]
+    assert a["status"] == b["status"] == "ok" and a["rows"] == b["rows"]
+    np.testing.assert_allclose(b["out"], a["out"], rtol=1e-12, atol=1e-12)

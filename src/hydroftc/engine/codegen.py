@@ -543,8 +543,10 @@ def _package_hash() -> str:
     return h.hexdigest()
 
 
-KERNEL_ESTIMATE_BEGIN = "# ---- estimator dispatch (a generated kernel replaces this block"
-KERNEL_ESTIMATE_END = "# ---- end of estimator dispatch ----"
+KERNEL_ESTIMATE_BEGIN = "            # ---- estimator dispatch (a generated kernel replaces this block"
+KERNEL_ESTIMATE_END = "            # ---- end of estimator dispatch ----"
+KERNEL_IMPORTS_BEGIN = "# ---- plug-in estimator imports (a kernel for a set with plug-ins"
+KERNEL_IMPORTS_END = "# ---- end of plug-in estimator imports ----"
 
 
 def _estimator_specs(estimators) -> list:
@@ -553,31 +555,38 @@ def _estimator_specs(estimators) -> list:
     return [get_estimator(e) for e in estimators]
 
 
-def estimate_source(estimators) -> str:
-    """The dispatch block `_estimate` of a kernel for the estimator set ``estimators``
-    (names of registered estimators): a bundled step (defined in the kernel) is called by
-    its name, a plug-in's step is imported from its module (`EstimatorSpec.import_path`)."""
-    lines = ["# estimator dispatch for the set " + ", ".join(estimators)]
-    calls = []
+def estimate_source(estimators) -> tuple[str, str]:
+    """The plug-in imports and the dispatch block of `run_loop` for the estimator set
+    ``estimators`` (names of registered estimators): a bundled step (defined in the kernel)
+    is called by its name, a plug-in's step is imported from its module
+    (`EstimatorSpec.import_path`). One branch per estimator, static tuple indices."""
+    imports = ["# plug-in estimator imports of the set " + ", ".join(estimators)]
+    ind = " " * 12
+    lines = [f"{ind}# estimator dispatch for the set " + ", ".join(estimators)]
     for i, spec in enumerate(_estimator_specs(estimators)):
         mod, attr = spec.import_path
         if spec.in_kernel:
             fn = attr
         else:
             fn = f"_plugin_step_{i}"
-            lines.append(f"from {mod} import {attr} as {fn}  # estimator {spec.name!r}")
-        calls += [f"    if eid == {i}:  # {spec.name}",
-                  f"        return {fn}(params[{i}], states[{i}], inp, k, h, out)"]
-    lines += ["", "", "@jit", "def _estimate(eid, params, states, inp, k, h, out):",
-              '    """Step estimator ``eid`` of this kernel\'s estimator set at sample k."""',
-              *calls, "    return ST_ESTIMATOR"]
-    return "\n".join(lines)
+            imports.append(f"from {mod} import {attr} as {fn}  # estimator {spec.name!r}")
+        kw = "if" if i == 0 else "elif"
+        lines += [f"{ind}{kw} eid == {i}:  # {spec.name}",
+                  f"{ind}    code = {fn}(est_params[{i}], est_states[{i}], einp, kc, h, eout)"]
+    lines += [f"{ind}else:", f"{ind}    code = ST_ESTIMATOR"]
+    return "\n".join(imports), "\n".join(lines)
+
+
+def _replace_block(text: str, begin: str, end: str, new: str) -> str:
+    a = text.index(begin)
+    b = text.index(end) + len(end)
+    return text[:a] + new + text[b:]
 
 
 def _with_estimators(text: str, estimators) -> str:
-    a = text.index(KERNEL_ESTIMATE_BEGIN)
-    b = text.index(KERNEL_ESTIMATE_END) + len(KERNEL_ESTIMATE_END)
-    return text[:a] + estimate_source(estimators) + "\n" + text[b:]
+    imports, dispatch = estimate_source(estimators)
+    text = _replace_block(text, KERNEL_ESTIMATE_BEGIN, KERNEL_ESTIMATE_END, dispatch)
+    return _replace_block(text, KERNEL_IMPORTS_BEGIN, KERNEL_IMPORTS_END, imports)
 
 
 def _estimators_hash(estimators) -> str:

@@ -3,8 +3,8 @@
 `run_loop` is a short loop over named stages. Per control step (every ``ctrl_every`` plant
 steps): `_references`; `_sense` (sensors (9) with faults and noise); `_actuator_states`;
 `_start_loop` (first sample only); estimate: `_levant` (Levant differentiator,
-Remark 1), the oracle fields (`_oracle_state`, oracle variants only) and `_estimate`, the
-dispatch to the variant's estimator (`hydroftc.estimation.interface`: a compiled
+Remark 1), the oracle fields (`_oracle_state`, oracle variants only) and the dispatch to
+the variant's estimator (a marked block of `run_loop`) (`hydroftc.estimation.interface`: a compiled
 ``step(params, state, inp, k, h, out)``; the bundled ones, `paper_eso_step` (the robust ESO
 (13)/(38), `nb_eso_step`), `jump_hold_step`, `gravity_ekf_step` and `passthrough_step`,
 are defined in this file because they call its physics); `_reconfigure` (the switch of
@@ -26,9 +26,10 @@ Estimators. The estimators a kernel can run are its estimator set: the bundled o
 `ESTIMATOR_SET` order, then the registered plug-ins its scenario's variants use. Their
 parameters and states are the tuples ``inp.est_params`` / ``buf.est_states`` (one entry per
 estimator of the set; ``config[C_ESTIMATOR]`` is the variant's index), so every variant
-of a scenario runs one compiled kernel. `_estimate` (the block marked below) dispatches
-over the bundled set; a kernel written by `hydroftc.engine.codegen` for a set with
-plug-ins replaces that block with one that imports their step functions.
+of a scenario runs one compiled kernel. The dispatch (a block marked in `run_loop`) has one
+branch per estimator of the bundled set; a kernel written by `hydroftc.engine.codegen` for
+a set with plug-ins rewrites that block and imports their step functions in the block of
+plug-in imports marked below.
 
 Layouts. ``buf.sig`` (N_SIG, n) holds the controller's per-joint signals of the last control
 step (rows `SIG_*`, saved with the plant state), ``buf.ax`` (N_AX, 3) its 3-vectors (rows
@@ -54,7 +55,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from hydroftc._jit import jit
+from hydroftc._jit import jit, jit_inline
 from hydroftc.control.fbsmc import nb_sign
 from hydroftc.control.ik import nb_ik_step
 from hydroftc.control.impedance import nb_impedance_step
@@ -343,12 +344,19 @@ def _model_force(p_m, wm, q, out):
         out[2] = ke * pen * p_m[ow + E_NZ]
 
 
+# ---- plug-in estimator imports (a kernel for a set with plug-ins imports their steps here) ----
+# ---- end of plug-in estimator imports ----
+
+
 # ---- bundled estimators: the step functions of hydroftc.estimation.bundled --------------
 # (defined here because they evaluate the nominal model with this module's physics, which a
-# generated kernel specialises; parameters and states: the named tuples of bundled.py)
+# generated kernel specialises; parameters and states: the named tuples of bundled.py).
+# Inlined into run_loop (numba IR, `jit_inline`): a call would pay a reference-count pair
+# per array of their params and state each sample (the EKF's: its ArmData and ArmWork); a
+# plug-in's step is a real call.
 
 
-@jit
+@jit_inline
 def _eso_steps(eso, z, zf2, inp, acc, out):
     """The shared part of the paper's ESO and the estimators that use its force part (38):
     one step of (13)/(38) (`nb_eso_step`, with the model force ``out.f_model`` at the
@@ -358,7 +366,7 @@ def _eso_steps(eso, z, zf2, inp, acc, out):
         out.f2[k] = zf2[k]
 
 
-@jit
+@jit_inline
 def _start_eso(z, zf2, inp):
     """The ESO (13)/(38) at the first sample: the reading, the reference velocity, no
     encoder fault, the force fault equal to the force reading (no wall force assumed)."""
@@ -370,7 +378,7 @@ def _start_eso(z, zf2, inp):
         zf2[k] = inp.fm[k]
 
 
-@jit
+@jit_inline
 def paper_eso_step(P, st, inp, k, h, out):
     """The paper's robust ESO (13)/(38) (`hydroftc.estimation.eso`): its model terms at the
     state of ``P.model_state`` (true: the oracle fields; measured: the readings and their
@@ -411,7 +419,7 @@ def paper_eso_step(P, st, inp, k, h, out):
     return ST_OK
 
 
-@jit
+@jit_inline
 def jump_hold_step(P, st, inp, k, h, out):
     """The project's jump-hold observer (estimation/detector.py) with the force part (38)
     of the paper's ESO at its angle estimate (the ESO's encoder part runs with a zero model
@@ -448,7 +456,7 @@ def jump_hold_step(P, st, inp, k, h, out):
     return ST_OK
 
 
-@jit
+@jit_inline
 def gravity_ekf_step(P, st, inp, k, h, out):
     """The project's gravity-referenced EKF (estimation/ekf.py; its own parameters and state
     ``P.ekf``, ``st.ekf``), with the joint torques ``J_a x3`` of the pressure sensors and
@@ -481,7 +489,7 @@ def gravity_ekf_step(P, st, inp, k, h, out):
     return ST_OK
 
 
-@jit
+@jit_inline
 def _ekf(ekf, ekf_st, arm_m, wk_ekf, p_m, wm, y, x3m, fm, zf2, q_c, tau_meas, tau_ext):
     """One step of the EKF (estimation/ekf.py) with the joint torques ``J_a x3`` of the
     pressure sensors and ``J^T (f_m - xf2_hat)`` at its angle estimate. Returns a `Status`
@@ -504,7 +512,7 @@ def _ekf(ekf, ekf_st, arm_m, wk_ekf, p_m, wm, y, x3m, fm, zf2, q_c, tau_meas, ta
     return ST_OK
 
 
-@jit
+@jit_inline
 def passthrough_step(P, st, inp, k, h, out):
     """No observer: the estimates are the readings and their Levant derivative, zero
     encoder and force faults. ``out.f_model``: the model wall force at the first reading
@@ -524,20 +532,6 @@ def passthrough_step(P, st, inp, k, h, out):
     return ST_OK
 
 
-# ---- estimator dispatch (a generated kernel replaces this block for its estimator set) ----
-@jit
-def _estimate(eid, params, states, inp, k, h, out):
-    """Step estimator ``eid`` of the kernel's set (`ESTIMATOR_SET` here) at sample k."""
-    if eid == 0:
-        return paper_eso_step(params[0], states[0], inp, k, h, out)
-    if eid == 1:
-        return jump_hold_step(params[1], states[1], inp, k, h, out)
-    if eid == 2:
-        return gravity_ekf_step(params[2], states[2], inp, k, h, out)
-    if eid == 3:
-        return passthrough_step(params[3], states[3], inp, k, h, out)
-    return ST_ESTIMATOR
-# ---- end of estimator dispatch ----
 
 
 @jit
@@ -807,7 +801,22 @@ def run_loop(inp, buf, step0, step1, row0):
             _levant(lev, y, h, line_gains, qd_m)
             if oracle:
                 _oracle_state(buf.x, einp.oracle_q, einp.oracle_qd)
-            code = _estimate(eid, est_params, est_states, einp, step // ctrl_every, h, eout)
+            kc = step // ctrl_every
+            # ---- estimator dispatch (a generated kernel replaces this block for its set) ----
+            # one branch per estimator of the set (static tuple indices): the call gets only
+            # that estimator's params and state (passing the whole tuples to a function would
+            # cost a reference-count pair per array of every estimator, each sample)
+            if eid == 0:
+                code = paper_eso_step(est_params[0], est_states[0], einp, kc, h, eout)
+            elif eid == 1:
+                code = jump_hold_step(est_params[1], est_states[1], einp, kc, h, eout)
+            elif eid == 2:
+                code = gravity_ekf_step(est_params[2], est_states[2], einp, kc, h, eout)
+            elif eid == 3:
+                code = passthrough_step(est_params[3], est_states[3], einp, kc, h, eout)
+            else:
+                code = ST_ESTIMATOR
+            # ---- end of estimator dispatch ----
             if code != ST_OK:
                 _fail(status, t_fail, code, step, t)
                 break
