@@ -182,3 +182,34 @@ def test_bench_cli_writes_scoreboard_and_heatmap(tmp_path):
     r2 = CliRunner().invoke(app, ["bench", "faults", "--machine", "nope", "--out",
                                   str(tmp_path / "c")])
     assert r2.exit_code == 2 and "--machine" in r2.output
+
+
+def test_bench_estimator_option_picks_variants_and_marks_the_oracle(tmp_path):
+    from hydroftc.bench import DEFAULT_ESTIMATORS, accepted_estimators, resolve_estimators
+
+    assert list(resolve_estimators()) == list(DEFAULT_ESTIMATORS)
+    assert "paper_eso_oracle" not in DEFAULT_ESTIMATORS  # no oracle unless asked for
+    for name in accepted_estimators():  # every estimator a scenario accepts
+        assert resolve_estimators([name])[name]["estimator"] == name
+    oracle = resolve_estimators(["paper_eso_oracle"])["paper_eso_oracle"]
+    assert oracle["estimator"] == "paper_eso" and oracle["model_state"] == "true"
+    pts = expand(bench_spec("case1", runs=1, seed=0, t_end=0.2,
+                            estimators=["paper_eso_oracle", "passthrough"]))
+    assert all(list(p.scenario.variants) == ["paper_eso_oracle", "passthrough"] for p in pts)
+    out = tmp_path / "b"
+    r = CliRunner().invoke(app, ["bench", "faults", "--machine", "case1", "--runs", "1",
+                                 "--t-end", "0.05", "--seed", "1", "--workers", "2",
+                                 "--estimator", "paper_eso_oracle", "--estimator",
+                                 "jump_hold", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    board = pd.read_csv(out / "scoreboard.csv")
+    assert set(board["estimator"]) == {"paper_eso_oracle", "jump_hold"}
+    assert board.groupby("estimator")["oracle"].all().to_dict() == {
+        "paper_eso_oracle": True, "jump_hold": False}
+    assert "| fault_free | paper_eso_oracle [oracle] |" in r.output
+    assert "| fault_free | jump_hold |" in r.output and "[oracle]: reads" in r.output
+    for bad in (["--estimator", "nope"], ["--estimator", "jump_hold", "--estimator",
+                                          "jump_hold"]):
+        r2 = CliRunner().invoke(app, ["bench", "faults", "--machine", "case1", "--out",
+                                      str(tmp_path / "c"), *bad])
+        assert r2.exit_code == 2 and "--estimator" in r2.output, r2.output

@@ -260,3 +260,18 @@ def test_cli_sweep_runs_then_skips_finished_points(tmp_path):
     t = pd.read_parquet(out / "runs.parquet")
     assert list(t.columns[:3]) == ["point", "hash", "noise.seed"] and len(t) == 1
     assert (out / "stats.csv").read_text().startswith("variant,metric,n,mean")
+
+
+def test_thread_executor_prange_and_process_pool_give_the_same_table(tmp_path):
+    spec = _write(tmp_path, TINY.format(t_end=0.05, stop=5))
+    one = run_sweep(spec, tmp_path / "one", workers=1, log=lambda m: None)
+    thr = run_sweep(spec, tmp_path / "thr", workers=2, log=lambda m: None)
+    prg = run_sweep(spec, tmp_path / "prg", workers=2, method="prange", chunk=3,
+                    log=lambda m: None)
+    proc = run_sweep(spec, tmp_path / "proc", workers=2, pool="processes", log=lambda m: None)
+    assert one.ran == thr.ran == prg.ran == proc.ran == 4
+    for other in (thr, prg, proc):
+        assert compare_tables(one.table, other.table)
+    assert (thr.table["point_wall_time_s"] > 0).all()
+    with pytest.raises(Exception, match="pool"):
+        run_sweep(spec, tmp_path / "x", pool="nope", log=lambda m: None)

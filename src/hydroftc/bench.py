@@ -6,7 +6,9 @@
 `catalogue` draws ``runs`` scenarios per fault class (`CLASSES`, ranges in `RANGES`) on a
 bundled machine: the machine's scenario with its faults replaced by the drawn ones, and
 with drawn noise and model mismatch (`NUISANCE`). Every estimator of hydroftc runs on each
-(`ESTIMATOR_VARIANTS`, all with ``feedback = "estimated"``). The runs go through `sweep`
+(`DEFAULT_ESTIMATORS` of `ESTIMATOR_VARIANTS`, all with ``feedback = "estimated"``;
+``estimators=`` picks others, the oracle ``paper_eso_oracle`` among them). The runs go
+through `sweep`
 (local pool or Dask, resumable); `score_runs` turns the per-run metrics
 (`analysis.metrics.compute_metrics`) into the benchmark's scores per run and
 `scoreboard` aggregates them per estimator x class. docs/benchmark.md defines every
@@ -29,12 +31,16 @@ import numpy as np
 
 from .sweeps import SweepSpec, binomial_ci, sweep
 
-__all__ = ["CLASSES", "ESTIMATOR_VARIANTS", "NUISANCE", "RANGES", "BenchResult",
-           "bench_faults", "catalogue", "heatmap", "score_runs", "scoreboard"]
+__all__ = ["CLASSES", "DEFAULT_ESTIMATORS", "ESTIMATOR_VARIANTS", "NUISANCE", "RANGES",
+           "BenchResult", "accepted_estimators", "bench_faults", "catalogue", "heatmap",
+           "resolve_estimators", "score_runs", "scoreboard"]
 
-#: The estimators benchmarked: variant name -> variant (all feed their estimates back).
-#: The paper's ESO runs with its model at the measured state (``model_state =
-#: "measured"``), so that no variant reads plant-true quantities (no oracle).
+#: The named estimator variants of the benchmark: variant name -> variant (all feed their
+#: estimates back). ``paper_eso`` runs the paper's ESO with its model at the measured state
+#: (``model_state = "measured"``: reads nothing plant-true); ``paper_eso_oracle`` is the
+#: paper's own configuration, its ESO's model at the TRUE state (``model_state =
+#: "true"``): an oracle (`hydroftc.scenario.is_oracle`), possible only in simulation, and
+#: marked ``[oracle]`` in the scoreboard.
 ESTIMATOR_VARIANTS: dict[str, dict[str, str]] = {
     "paper_eso": {"label": "paper ESO (13), model at the measured state",
                   "estimator": "paper_eso", "feedback": "estimated",
@@ -43,7 +49,48 @@ ESTIMATOR_VARIANTS: dict[str, dict[str, str]] = {
                   "feedback": "estimated"},
     "gravity_ekf": {"label": "hydroftc gravity-referenced EKF", "estimator": "gravity_ekf",
                     "feedback": "estimated"},
+    "paper_eso_oracle": {"label": "paper ESO (13), model at the true state [oracle]",
+                         "estimator": "paper_eso", "feedback": "estimated",
+                         "model_state": "true"},
 }
+
+#: What ``bench faults`` runs without ``--estimator``: the bundled estimators, no oracle.
+DEFAULT_ESTIMATORS: tuple[str, ...] = ("paper_eso", "jump_hold", "gravity_ekf")
+
+
+def accepted_estimators() -> tuple[str, ...]:
+    """The estimator names a scenario variant accepts (``Variant.estimator``).
+
+    The one place the benchmark asks which estimators exist: when the plug-in estimator
+    registry lands, this returns its names instead of the schema's literal."""
+    import typing
+
+    from .scenario import Variant
+
+    return tuple(typing.get_args(Variant.model_fields["estimator"].annotation))
+
+
+def resolve_estimators(names=None) -> dict[str, dict[str, str]]:
+    """Variant name -> variant for `names` (default `DEFAULT_ESTIMATORS`), in order.
+
+    A name is one of `ESTIMATOR_VARIANTS` (e.g. ``paper_eso_oracle``) or any estimator
+    the scenario accepts (`accepted_estimators`), which runs as ``{"estimator": name,
+    "feedback": "estimated"}`` with the scenario's observer settings. Raises ValueError
+    naming ``--estimator`` for anything else or for a repeated name."""
+    names = list(DEFAULT_ESTIMATORS if names is None or len(names) == 0 else names)
+    accepted = accepted_estimators()
+    out: dict[str, dict[str, str]] = {}
+    for n in names:
+        if n in out:
+            raise ValueError(f"--estimator: {n!r} given twice")
+        if n in ESTIMATOR_VARIANTS:
+            out[n] = dict(ESTIMATOR_VARIANTS[n])
+        elif n in accepted:
+            out[n] = {"label": n, "estimator": n, "feedback": "estimated"}
+        else:
+            raise ValueError(f"--estimator: {n!r} is not one of "
+                             f"{sorted(set(ESTIMATOR_VARIANTS) | set(accepted))}")
+    return out
 
 #: Fault classes per machine (case1: free motion; case2: contact with the wall).
 CLASSES: dict[str, list[str]] = {
@@ -163,9 +210,10 @@ def catalogue(machine: str = "case1", runs: int = 20, seed: int = 0,
 
 
 def bench_spec(machine: str = "case1", runs: int = 20, seed: int = 0,
-               t_end: float | None = None) -> SweepSpec:
-    """The catalogue as a sweep spec (list mode; the estimators as variants)."""
-    fixed: dict[str, Any] = {"variants": ESTIMATOR_VARIANTS}
+               t_end: float | None = None, estimators=None) -> SweepSpec:
+    """The catalogue as a sweep spec (list mode; the estimators as variants,
+    `resolve_estimators`)."""
+    fixed: dict[str, Any] = {"variants": resolve_estimators(estimators)}
     if t_end is not None:
         fixed["time.t_end"] = float(t_end)
     return SweepSpec(base=machine, mode="list", set=fixed,
@@ -186,10 +234,20 @@ def _num(x: Any) -> float | None:
     return v if math.isfinite(v) else None
 
 
+def _oracle(r) -> bool:
+    """The run's ``oracle`` metric (the variant reads plant-true quantities)."""
+    v = r.get("oracle")
+    if isinstance(v, str):
+        return v.lower() == "true"
+    return bool(v) if v is not None and not (isinstance(v, float) and math.isnan(v)) \
+        else False
+
+
 def score_runs(table, joints: tuple[str, ...] = ("joint2", "joint3")):
     """The benchmark's scores, one row per (run, estimator), from a sweep table.
 
-    Columns: ``class``, ``estimator``, ``run``, ``diverged`` (bool), ``detection_delay_s``
+    Columns: ``class``, ``estimator``, ``run``, ``oracle`` (the variant reads plant-true
+    quantities, `hydroftc.scenario.is_oracle`), ``diverged`` (bool), ``detection_delay_s``
     (the faulty channel's first rising flag at or after the onset, minus the onset; with
     two faulty channels the later of the two; NaN when missed or not monitored),
     ``missed`` (1.0 a monitored fault never flagged, 0.0 flagged, NaN for fault-free or
@@ -212,7 +270,7 @@ def score_runs(table, joints: tuple[str, ...] = ("joint2", "joint3")):
         diverged = r["status"] != "ok"
         row: dict[str, Any] = {"class": cls, "estimator": r["variant"],
                                "run": int(r["meta.run"]), "point": int(r["point"]),
-                               "diverged": bool(diverged)}
+                               "oracle": _oracle(r), "diverged": bool(diverged)}
         nan = float("nan")
         delay = nan
         missed = nan
@@ -260,7 +318,7 @@ def _rate(x) -> tuple[float, int, float, float]:
 
 
 def scoreboard(scores):
-    """Aggregate per estimator x class: ``runs``, ``diverged_rate``, ``missed_rate`` (with
+    """Aggregate per estimator x class: ``oracle``, ``runs``, ``diverged_rate``, ``missed_rate`` (with
     Wilson 95 % bounds), median and mean ``detection_delay_s`` (detected runs),
     ``false_alarms_per_h`` (mean), ``isolation_error_rate`` (runs with at least one),
     ``isolated_rate``, mean ``fault_rmse``, ``fault_max_error``, ``tracking_rmse``,
@@ -282,7 +340,8 @@ def scoreboard(scores):
             v = v[np.isfinite(v)]
             return float(v.mean()) if v.size else math.nan
 
-        rows.append({"estimator": est, "class": cls, "runs": len(g),
+        oracle = bool(g["oracle"].any()) if "oracle" in g.columns else False
+        rows.append({"estimator": est, "class": cls, "oracle": oracle, "runs": len(g),
                      "diverged_rate": div, "missed_rate": miss, "missed_n": n_m,
                      "missed_ci_low": lo, "missed_ci_high": hi,
                      "detection_delay_median_s": float(np.median(d)) if d.size else math.nan,
@@ -307,12 +366,17 @@ def markdown_table(board) -> str:
     for _, r in board.sort_values(["class", "estimator"]).iterrows():
         miss = "-" if math.isnan(r["missed_rate"]) else (
             f"{r['missed_rate']:.2f} ({r['missed_ci_low']:.2f}-{r['missed_ci_high']:.2f})")
-        lines.append(f"| {r['class']} | {r['estimator']} | {r['runs']} | "
+        est = r["estimator"] + (" [oracle]" if r.get("oracle", False) else "")
+        lines.append(f"| {r['class']} | {est} | {r['runs']} | "
                      f"{f(r['diverged_rate'], '.2f')} | {miss} | "
                      f"{f(r['detection_delay_median_s'])} | {f(r['false_alarms_per_h'])} | "
                      f"{f(r['isolation_error_rate'], '.2f')} | {f(r['fault_rmse'])} | "
                      f"{f(r['fault_max_error'])} | {f(r['tracking_rmse'])} | "
                      f"{f(r['force_rmse_N'])} |")
+    if "oracle" in board.columns and board["oracle"].any():
+        lines.append("")
+        lines.append("[oracle]: reads the plant's true state (the paper's ESO with "
+                     "model_state = \"true\"), possible only in simulation.")
     return "\n".join(lines)
 
 
@@ -327,6 +391,8 @@ def heatmap(board, path: str | Path | None = None):
               ("detection_delay_median_s", "median detection delay [s]", "magma_r"),
               ("fault_rmse", "fault-estimate RMSE (deg | N)", "cividis_r")]
     ests = list(dict.fromkeys(board["estimator"]))
+    oracles = set(board.loc[board["oracle"], "estimator"]) if "oracle" in board.columns \
+        else set()
     classes = list(dict.fromkeys(board["class"]))
     fig = Figure(figsize=(1.0 + 0.75 * len(classes), 1.2 + 1.1 * len(ests) * len(panels)),
                  layout="constrained")
@@ -337,7 +403,8 @@ def heatmap(board, path: str | Path | None = None):
             grid[ests.index(r["estimator"]), classes.index(r["class"])] = r[col]
         im = ax.imshow(grid, cmap=cmap, aspect="auto")
         ax.set_xticks(range(len(classes)), classes, rotation=45, ha="right", fontsize=8)
-        ax.set_yticks(range(len(ests)), ests, fontsize=8)
+        ax.set_yticks(range(len(ests)), [e + (" [oracle]" if e in oracles else "")
+                                         for e in ests], fontsize=8)
         ax.set_title(title, fontsize=9)
         for i in range(len(ests)):
             for j in range(len(classes)):
@@ -363,17 +430,27 @@ class BenchResult:
 
 
 def bench_faults(out: str | Path, *, machine: str = "case1", runs: int = 20, seed: int = 0,
-                 t_end: float | None = None, workers: int | None = None,
+                 t_end: float | None = None, estimators=None,
+                 workers: int | None = None, pool: str = "threads",
                  dask: str | None = None, log: Callable[[str], None] | None = None,
                  progress: Callable[[int, int, float | None], None] | None = None,
                  ) -> BenchResult:
     """Run the catalogue (resumable) and write ``scores.parquet``, ``scoreboard.csv``,
-    ``scoreboard.md`` and ``heatmap.png`` into `out` next to the sweep's files."""
+    ``scoreboard.md`` and ``heatmap.png`` into `out` next to the sweep's files.
+
+    `estimators`: names (`resolve_estimators`; default `DEFAULT_ESTIMATORS`)."""
     out = Path(out)
-    spec = bench_spec(machine, runs, seed, t_end)
-    res = sweep(spec, out, workers=workers, dask=dask, log=log, progress=progress)
+    spec = bench_spec(machine, runs, seed, t_end, estimators)
+    res = sweep(spec, out, workers=workers, pool=pool, dask=dask, log=log,
+                progress=progress)
     table = res.table
     scores = score_runs(table)
+    if res.points and len(scores):  # from the variants, also for runs without metrics
+        from .scenario import is_oracle
+
+        sc = res.points[0].scenario
+        oracles = {v for v, var in sc.variants.items() if is_oracle(var, sc.observer)}
+        scores["oracle"] = scores["oracle"] | scores["estimator"].isin(oracles)
     board = scoreboard(scores)
     md = markdown_table(board)
     scores.to_parquet(out / "scores.parquet", index=False)

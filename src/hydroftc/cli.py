@@ -421,8 +421,14 @@ def _without_contact(report):
 @app.command("sweep")
 def sweep_cmd(spec: Path,
               out: Path = typer.Option(..., "--out", help="output folder (resumes there)"),
-              workers: int = typer.Option(None, "--workers", help="local pool size "
-                                          "(default: the cores); Dask LocalCluster workers"),
+              workers: int = typer.Option(None, "--workers", help="local executor size "
+                                          "(default: the cores): threads of this process "
+                                          "(--pool threads) or processes; Dask "
+                                          "LocalCluster workers"),
+              pool: str = typer.Option("threads", "--pool",
+                                       help="local executor: threads (one process, the "
+                                            "kernel runs without the GIL) or processes "
+                                            "(a spawn pool)"),
               dask: str = typer.Option(None, "--dask", help="scheduler address, or 'local' "
                                        "for a LocalCluster"),
               save_traces: bool = typer.Option(False, "--save-traces",
@@ -443,7 +449,8 @@ def sweep_cmd(spec: Path,
 
         try:
             res = sweep(spec, out, workers=workers, dask=dask, save_traces=save_traces,
-                        progress=prog, log=lambda m: bar.console.print(m, markup=False))
+                        pool=pool, progress=prog,
+                        log=lambda m: bar.console.print(m, markup=False))
         except SweepSpecError as err:
             _fail(str(err))
         except KeyboardInterrupt:
@@ -466,7 +473,15 @@ def bench_faults_cmd(
         runs: int = typer.Option(20, "--runs", help="runs per fault class"),
         seed: int = typer.Option(0, "--seed", help="seed of the catalogue generator"),
         t_end: float = typer.Option(None, "--t-end", help="horizon of every run, s"),
-        workers: int = typer.Option(None, "--workers", help="local pool size"),
+        estimator: list[str] = typer.Option(
+            None, "--estimator",
+            help="estimator variant to run (repeatable; default: paper_eso, jump_hold, "
+                 "gravity_ekf): a benchmark variant (paper_eso_oracle: the paper's ESO at "
+                 "the true state, an oracle) or any estimator a scenario accepts"),
+        workers: int = typer.Option(None, "--workers",
+                                    help="local executor size (threads; see sweep --pool)"),
+        pool: str = typer.Option("threads", "--pool", help="local executor: threads or "
+                                                            "processes"),
         dask: str = typer.Option(None, "--dask", help="scheduler address or 'local'")):
     """The sensor-fault catalogue on a bundled machine and its scoreboard (estimator x class)."""
     from .bench import bench_faults
@@ -476,7 +491,8 @@ def bench_faults_cmd(
         _fail("--runs: must be >= 1")
     try:
         res = bench_faults(out, machine=machine, runs=runs, seed=seed, t_end=t_end,
-                           workers=workers, dask=dask, log=lambda m: typer.echo(m, err=True))
+                           estimators=estimator or None, workers=workers, pool=pool,
+                           dask=dask, log=lambda m: typer.echo(m, err=True))
     except (SweepSpecError, ScenarioError, ValueError) as err:
         _fail(str(err))
     typer.echo(res.markdown)

@@ -373,7 +373,8 @@ def _atomic_write(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
-def _write_result(out: Path, point: Point, result: Mapping[str, Any]) -> None:
+def _write_result(out: Path, point: Point, result: Mapping[str, Any]) -> bytes:
+    """Write the point's file (and traces); returns the JSON written."""
     from . import __version__
 
     if result.get("traces") is not None:
@@ -385,8 +386,9 @@ def _write_result(out: Path, point: Point, result: Mapping[str, Any]) -> None:
            "status": result["status"], "message": result["message"],
            "point_wall_time_s": result["point_wall_time_s"], "metrics": result["metrics"],
            "scenario": point.scenario.model_dump(by_alias=True)}
-    _atomic_write(out / "points" / f"{point.hash}.json",
-                  json.dumps(rec, indent=1, default=str).encode())
+    blob = json.dumps(rec, indent=1, default=str).encode()
+    _atomic_write(out / "points" / f"{point.hash}.json", blob)
+    return blob
 
 
 def _read_result(out: Path, point: Point) -> dict[str, Any] | None:
@@ -415,14 +417,67 @@ def _default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _iter_local(todo: Sequence[Point], workers: int, save_traces: bool):
-    """(point, result) in completion order from a spawn-context process pool."""
+#: The local executors: ``"threads"`` (default: `workers` threads in the calling process
+#: running the points through `hydroftc.engine.runner.iter_batch`, the compiled kernel
+#: releasing the GIL; one kernel load per process) and ``"processes"`` (a spawn-context
+#: process pool of `workers` processes, one point at a time each, `run_point`).
+POOLS = ("threads", "processes")
+
+
+def _machine_key(sc: Scenario) -> str:
+    """Points with the same key share one compiled kernel (the arm's structure)."""
+    return json.dumps(sc.model_dump(by_alias=True).get("arm"), sort_keys=True, default=str)
+
+
+def _finish_point(save_traces: bool) -> Callable:
+    """What a batch's worker thread does with a point's Dataset: the metrics."""
+    def finish(ds):
+        from .analysis.metrics import compute_metrics
+
+        metrics = compute_metrics(ds)
+        return {"status": metrics["status"], "metrics": metrics, "message": "",
+                "traces": ds if save_traces else None}
+    return finish
+
+
+def _iter_batches(todo: Sequence[Point], workers: int, save_traces: bool, method: str,
+                  chunk: int | None):
+    """(point, result) in completion order: the points grouped by machine (one compiled
+    kernel each), each group run by `iter_batch` with `workers` threads (``chunk``
+    points per call; default: the whole group for ``"threads"``, ``4 * workers`` for
+    ``"prange"``, which returns a call's points together at its end)."""
+    from .engine.runner import iter_batch
+
+    groups: dict[str, list[Point]] = {}
+    for p in todo:
+        groups.setdefault(_machine_key(p.scenario), []).append(p)
+    finish = _finish_point(save_traces)
+    for pts in groups.values():
+        size = chunk or (len(pts) if method == "threads" else 4 * workers)
+        for a in range(0, len(pts), size):
+            part = pts[a:a + size]
+            it = iter_batch([p.scenario for p in part], workers=workers, method=method,
+                            finish=finish)
+            try:
+                for i, res, sec in it:
+                    if isinstance(res, BaseException):
+                        res = {"status": "failed", "metrics": None,
+                               "message": f"{type(res).__name__}: {res}", "traces": None}
+                    yield part[i], {**res, "point_wall_time_s": sec}
+            finally:
+                it.close()
+
+
+def _iter_local(todo: Sequence[Point], workers: int, save_traces: bool,
+                pool: str = "threads", method: str = "threads", chunk: int | None = None):
+    """(point, result) in completion order from the local executor (`POOLS`)."""
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    if workers == 1:  # in-process: no pool start-up, same function
-        for p in todo:
-            yield p, run_point(_scenario_json(p.scenario), save_traces)
+    if pool not in POOLS:
+        raise SweepSpecError(f"pool: {pool!r} is not one of {POOLS}")
+    if pool == "threads" or workers == 1:  # in-process: no pool start-up
+        yield from _iter_batches(todo, workers, save_traces, method, chunk)
         return
     _worker_env()
     ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
@@ -467,6 +522,7 @@ def _iter_dask(todo: Sequence[Point], address: str, save_traces: bool, workers: 
 
 def sweep(spec: str | Path | SweepSpec | Mapping[str, Any], out: str | Path, *,
           workers: int | None = None, dask: str | None = None, save_traces: bool = False,
+          pool: str = "threads", method: str = "threads", chunk: int | None = None,
           progress: Callable[[int, int, float | None], None] | None = None,
           log: Callable[[str], None] | None = None, root: str | Path | None = None,
           ) -> SweepResult:
@@ -480,17 +536,26 @@ def sweep(spec: str | Path | SweepSpec | Mapping[str, Any], out: str | Path, *,
         Output folder: ``sweep.json`` (manifest), ``points/``, ``runs.parquet``,
         ``stats.parquet``, ``stats.csv``; ``traces/`` with `save_traces`.
     workers
-        Local pool size (default: the usable cores); with ``dask="local"`` the number of
-        LocalCluster workers (default 2).
+        Local executor size (default: the usable cores): threads of this process with
+        ``pool="threads"``, processes with ``pool="processes"``; with ``dask="local"`` the
+        number of LocalCluster workers (default 2).
     dask
-        None (local pool), ``"local"`` (a LocalCluster) or a scheduler address.
+        None (local executor), ``"local"`` (a LocalCluster) or a scheduler address.
+    pool, method, chunk
+        The local executor (`POOLS`); with threads, how `iter_batch` runs a chunk of
+        points (``"threads"`` or ``"prange"``) and how many points go in one call.
     progress
         Called as ``progress(done, total, eta_s)`` after every finished point.
     log
         Called with one-line messages (skipped points, failures); default: stderr.
     """
     from . import __version__
+    from .engine.runner import BATCH_METHODS
 
+    if pool not in POOLS:
+        raise SweepSpecError(f"pool: {pool!r} is not one of {POOLS}")
+    if method not in BATCH_METHODS:
+        raise SweepSpecError(f"method: {method!r} is not one of {BATCH_METHODS}")
     log = log or (lambda s: print(s, file=sys.stderr))
     base_root = Path(root) if root is not None else None
     if isinstance(spec, str | Path):
@@ -524,15 +589,14 @@ def sweep(spec: str | Path | SweepSpec | Mapping[str, Any], out: str | Path, *,
     if dask:
         it = _iter_dask(unique_todo, dask, save_traces, n_workers)
     else:
-        it = _iter_local(unique_todo, n_workers or 1, save_traces)
+        it = _iter_local(unique_todo, n_workers or 1, save_traces, pool, method, chunk)
     t0 = time.perf_counter()
     done = 0
     failed = 0
     if progress is not None:
         progress(0, len(unique_todo), None)
     for p, res in it:
-        _write_result(out, p, res)
-        records[p.hash] = _read_result(out, p)
+        records[p.hash] = json.loads(_write_result(out, p, res))  # as a resume reads it
         done += 1
         if res["status"] == "failed":
             failed += 1

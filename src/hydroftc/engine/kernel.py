@@ -43,8 +43,9 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from numba import prange
 
-from hydroftc._jit import jit
+from hydroftc._jit import jit, jit_parallel
 from hydroftc.control.fbsmc import nb_sign
 from hydroftc.control.ik import nb_ik_step
 from hydroftc.control.impedance import nb_impedance_step
@@ -772,6 +773,19 @@ def run_loop(inp, buf, step0, step1, row0):
         if status[STATUS_CODE] != ST_OK:
             break
     return row
+
+
+@jit_parallel
+def run_batch(inputs, buffers, rows):
+    """Run whole runs ``inputs[i]`` on ``buffers[i]`` (numba typed lists of one
+    `KernelInput` / `KernelBuffers` type each, i.e. one arm structure), ``prange`` over
+    the runs; ``rows[i]`` gets the rows saved. Each run is `run_loop` over all its steps
+    on its own buffers (the inputs are only read), so every run is bit-identical to a
+    one-at-a-time run. Threads: ``numba.set_num_threads`` (at most NUMBA_NUM_THREADS)."""
+    for k in prange(len(inputs)):
+        i = np.intp(k)  # the parfor index may be unsigned; the typed list wants intp
+        inp = inputs[i]
+        rows[i] = run_loop(inp, buffers[i], 0, inp.config[C_STEPS] + 1, 0)
 
 
 def run_kernel(inp, buf, step0, step1, row0, loop=None):

@@ -15,6 +15,7 @@ variants read a plant-true quantity.
 from __future__ import annotations
 
 import json
+import math
 import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -56,7 +57,8 @@ from ..scenario import (
 from . import kernel as K
 from . import signals as S
 
-__all__ = ["SimulationSetup", "build_setup", "initial_pose", "initial_state", "run_variant", "simulate", "to_dataset"]
+__all__ = ["BATCH_METHODS", "SimulationSetup", "build_setup", "initial_pose", "initial_state",
+           "iter_batch", "run_variant", "simulate", "simulate_batch", "to_dataset"]
 
 AXES = ("x", "y", "z")
 KERNELS = ("generated", "generic")
@@ -163,6 +165,7 @@ class SimulationSetup:
     width: int
     ekf_gains: EkfGains
     loop: Callable | None = None  # the compiled run_loop (a generated kernel's, or generic)
+    batch: Callable | None = None  # the same module's run_batch (prange over whole runs)
 
 
 def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = None,
@@ -261,7 +264,7 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
     n_save = n_steps // t.save_every + 1
     mod = codegen.generated_kernel(p_plant, p_model) if kernel == "generated" else K
     return SimulationSetup(sc, plant, model, n_steps, n_save, x0, inputs, width, ekf_gains,
-                           mod.run_loop)
+                           mod.run_loop, mod.run_batch)
 
 
 def _buffers(setup: SimulationSetup, inp) -> K.KernelBuffers:
@@ -333,6 +336,11 @@ def run_variant(setup: SimulationSetup, name: str,
         return {"out": buf.out[:max(row, 1)], "rows": row, "status": st.label, "code": st,
                 "message": f"{st.message} at t = {t_int:.6g} s", "time": t_int,
                 "wall_time_s": wall}
+    return _result(setup, buf, row, wall)
+
+
+def _result(setup: SimulationSetup, buf, row: int, wall: float) -> dict:
+    """A finished run's output rows, status, message and wall time (`run_variant`)."""
     st = Status(int(buf.status[K.STATUS_CODE]))
     if st is Status.OK:
         message = st.message
@@ -406,3 +414,155 @@ def simulate(scenario: Scenario | str, *, dt: float | None = None, t_end: float 
         if results[name]["status"] == "interrupted":  # Ctrl-C: keep what ran, stop there
             break
     return to_dataset(setup, results)
+
+
+# ----------------------------------------------------------------------------- batches
+
+#: How `simulate_batch` runs its points: ``"threads"`` (a thread pool; each thread runs
+#: whole points as `simulate` does, the compiled kernel releasing the GIL: ``nogil``) or
+#: ``"prange"`` (all setups first, then every run of every point in one `run_batch` call,
+#: ``prange`` over the runs, then the Datasets).
+BATCH_METHODS = ("threads", "prange")
+
+
+def _scenario(s) -> Scenario:
+    return s if isinstance(s, Scenario) else load_scenario(s)
+
+
+class _Cancelled(Exception):
+    """Raised between kernel chunks in a batch's worker thread after an interrupt."""
+
+
+def _simulate_one(sc, dt, t_end, finish, stop):
+    def check(_name, _f):
+        if stop.is_set():
+            raise _Cancelled
+
+    t0 = _time.perf_counter()
+    ds = simulate(sc, dt=dt, t_end=t_end, progress=check)
+    res = ds if finish is None else finish(ds)
+    return res, _time.perf_counter() - t0
+
+
+def _iter_threads(scs, dt, t_end, workers, finish):
+    import threading
+    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+
+    stop = threading.Event()
+    if workers == 1:  # no pool: the calling thread
+        for i, sc in enumerate(scs):
+            t0 = _time.perf_counter()
+            try:
+                res, sec = _simulate_one(sc, dt, t_end, finish, stop)
+            except Exception as err:  # noqa: BLE001 (handed to the caller)
+                res, sec = err, _time.perf_counter() - t0
+            yield i, res, sec
+        return
+    ex = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="hydroftc-batch")
+    finished = False
+    try:
+        pending = {ex.submit(_simulate_one, sc, dt, t_end, finish, stop): i
+                   for i, sc in enumerate(scs)}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for f in done:
+                i = pending.pop(f)
+                err = f.exception()
+                yield (i, err, math.nan) if err is not None else (i, *f.result())
+        finished = True
+    finally:  # interrupted: drop the queued points, stop those in flight at their next chunk
+        if not finished:
+            stop.set()
+        ex.shutdown(wait=finished, cancel_futures=True)
+
+
+def _iter_prange(scs, dt, t_end, workers, finish):
+    import numba
+    from numba.typed import List
+
+    setups: dict[int, SimulationSetup] = {}
+    sec: dict[int, float] = {}
+    for i, sc in enumerate(scs):
+        t0 = _time.perf_counter()
+        try:
+            setups[i] = build_setup(sc, dt=dt, t_end=t_end)
+        except Exception as err:  # noqa: BLE001
+            yield i, err, _time.perf_counter() - t0
+            continue
+        sec[i] = _time.perf_counter() - t0
+    # one run_batch call per compiled module and numba type of the runs' arguments
+    groups: dict = {}
+    bufs: dict = {}
+    for i, setup in setups.items():
+        for name, inp in setup.inputs.items():
+            buf = _buffers(setup, inp)
+            K.run_kernel(inp, buf, 0, 0, 0, setup.loop)  # compile or load outside the batch
+            bufs[(i, name)] = buf
+            key = (id(setup.batch), numba.typeof(inp), numba.typeof(buf))
+            groups.setdefault(key, []).append((i, name))
+    results: dict[int, dict] = {i: {} for i in setups}
+    for runs in groups.values():
+        inps, bl = List(), List()
+        for i, name in runs:
+            inps.append(setups[i].inputs[name])
+            bl.append(bufs[(i, name)])
+        rows = np.zeros(len(runs), dtype=np.int64)
+        batch = setups[runs[0][0]].batch
+        prev = numba.get_num_threads()
+        numba.set_num_threads(max(1, min(workers, numba.config.NUMBA_NUM_THREADS)))
+        t0 = _time.perf_counter()
+        try:
+            batch(inps, bl, rows)
+        finally:
+            numba.set_num_threads(prev)
+        # the batch's time, shared out: each run's part of the threads' time
+        wall = (_time.perf_counter() - t0) * min(workers, len(runs)) / len(runs)
+        for k, (i, name) in enumerate(runs):
+            results[i][name] = _result(setups[i], bufs[(i, name)], int(rows[k]), wall)
+            sec[i] += wall
+    for i, setup in setups.items():
+        t0 = _time.perf_counter()
+        try:
+            ds = to_dataset(setup, {name: results[i][name] for name in setup.inputs})
+            res = ds if finish is None else finish(ds)
+        except Exception as err:  # noqa: BLE001
+            res = err
+        yield i, res, sec[i] + _time.perf_counter() - t0
+
+
+def iter_batch(scenarios, *, dt: float | None = None, t_end: float | None = None,
+               workers: int | None = None, method: str = "threads",
+               finish: Callable | None = None):
+    """Run many scenarios in this process; yield ``(index, result, seconds)`` as each
+    finishes.
+
+    ``result`` is the point's Dataset (exactly what `simulate` returns for it, but for
+    the timing attribute ``wall_time_s``), or ``finish(ds)`` when `finish` is given (run
+    in the worker thread, e.g. the metrics), or the exception the point raised (the other
+    points go on); ``seconds`` is the point's wall time in its worker (set-up, kernel,
+    Dataset, `finish`; with ``"prange"`` the kernel part is its share of the batch).
+    `workers`: threads (default 1); `method`: one of `BATCH_METHODS`. Interrupted (Ctrl-C
+    in the caller, or the generator closed), the queued points are dropped and those in
+    flight stop at their next kernel chunk.
+    Points sharing an arm structure share one compiled kernel (compiled or loaded from
+    numba's cache once per process)."""
+    if method not in BATCH_METHODS:
+        raise ValueError(f"method: {method!r} is not one of {BATCH_METHODS}")
+    workers = max(1, int(workers or 1))
+    scs = [_scenario(s) for s in scenarios]
+    it = _iter_threads if method == "threads" else _iter_prange
+    yield from it(scs, dt, t_end, workers, finish)
+
+
+def simulate_batch(scenarios, *, dt: float | None = None, t_end: float | None = None,
+                   workers: int | None = None, method: str = "threads") -> list[xr.Dataset]:
+    """`simulate` for many scenarios in one call: the Datasets in the order given (each
+    equal to a one-at-a-time `simulate`, but for the timing attribute ``wall_time_s``);
+    the first point that raises raises here. See `iter_batch`."""
+    out: list = [None] * len(scenarios)
+    for i, res, _ in iter_batch(scenarios, dt=dt, t_end=t_end, workers=workers,
+                                method=method):
+        if isinstance(res, BaseException):
+            raise res
+        out[i] = res
+    return out
