@@ -22,6 +22,7 @@ diverging state still shows up as non-finite in the state itself.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.util
 import inspect
@@ -470,9 +471,11 @@ def cache_dir() -> Path:
     return base / "engine"
 
 
+@functools.cache
 def _physics_hash() -> str:
     """Hash of every source a generated module depends on: the generic physics, this
-    generator, the layout and the column constants of the model modules."""
+    generator, the layout and the column constants of the model modules. Computed once
+    per process (the modules are imported once: their code cannot change under it)."""
     from ..model import arm, environment, hydraulics
     from . import layout
 
@@ -531,10 +534,12 @@ KERNEL_PHYSICS_BEGIN = "# ---- generic physics (a generated kernel replaces this
 KERNEL_PHYSICS_END = "# ---- end of generic physics ----"
 
 
+@functools.cache
 def _package_hash() -> str:
     """Hash of every source file of the hydroftc package. numba's cache checks only the
     file of the cached function, not the functions it calls; a generated kernel links the
-    estimators, controllers and faults code, so its name changes with any of them."""
+    estimators, controllers and faults code, so its name changes with any of them. Once per
+    process (reading the ~50 files took 10 ms of every run's set-up)."""
     root = Path(physics.__file__).resolve().parent.parent
     h = hashlib.sha256()
     for path in sorted(root.rglob("*.py")):
