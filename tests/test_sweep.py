@@ -174,14 +174,15 @@ variants = ["ftc_best"]
 """
 
 
-def test_sigkilled_sweep_resumes_to_the_uninterrupted_table(tmp_path):
+@pytest.mark.parametrize("workers", [1, 2])  # 2: threads of one process, killed in flight
+def test_sigkilled_sweep_resumes_to_the_uninterrupted_table(tmp_path, workers):
     spec = _write(tmp_path, TINY.format(t_end=0.3, stop=7))
     ref = run_sweep(spec, tmp_path / "ref", workers=1, log=lambda m: None)
     assert ref.ran == 6 and len(ref.table) == 6
     out = tmp_path / "killed"
     env = {**os.environ, "PYTHONPATH": SRC, "NUMBA_NUM_THREADS": "1"}
     proc = subprocess.Popen([sys.executable, "-m", "hydroftc.cli", "sweep", str(spec),
-                             "--out", str(out), "--workers", "1"], env=env,
+                             "--out", str(out), "--workers", str(workers)], env=env,
                             start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     deadline = time.time() + 300

@@ -33,10 +33,13 @@ Each point is identified by the SHA-256 of its resolved scenario (``model_dump``
 sorted keys) and ``hydroftc.__version__``; its result goes to ``points/<hash>.json``
 (temporary file, fsync, ``os.replace``), so a sweep that is killed loses only the points
 in flight, and running it again skips the finished ones. With ``save_traces`` the full
-Dataset goes to ``traces/<hash>.nc`` before the point's JSON. The executor is a local
-process pool (spawn context) by default, a Dask ``distributed`` cluster on request; both
-run `run_point` (``simulate`` + ``compute_metrics``) per point, and the client writes the
-files, so the table does not depend on the executor (only the ``wall_time_s`` columns do).
+Dataset goes to ``traces/<hash>.nc`` before the point's JSON. The executor (`POOLS`) is by
+default threads of the calling process: the points of one machine go to
+`hydroftc.engine.runner.iter_batch` in one call (``simulate`` + ``compute_metrics`` per
+point in each thread, the kernel without the GIL, loaded once per process); on request a
+local process pool (spawn context) or a Dask ``distributed`` cluster, which run `run_point`
+per point. The client writes the files, so the table does not depend on the executor
+(only the ``wall_time_s`` columns do).
 """
 
 from __future__ import annotations
