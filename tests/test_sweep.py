@@ -276,3 +276,20 @@ def test_thread_executor_prange_and_process_pool_give_the_same_table(tmp_path):
     assert (thr.table["point_wall_time_s"] > 0).all()
     with pytest.raises(Exception, match="pool"):
         run_sweep(spec, tmp_path / "x", pool="nope", log=lambda m: None)
+
+
+def test_ctrl_c_in_a_run_stops_the_sweep_and_records_nothing(tmp_path, monkeypatch):
+    from hydroftc.engine import kernel as K
+
+    spec = _write(tmp_path, TINY.format(t_end=0.05, stop=3))
+    real = K.run_kernel
+
+    def interrupted(inp, buf, step0, step1, row0, loop=None):
+        if step1 > step0:  # a chunk of the run (not the compile call): Ctrl-C arrives
+            raise KeyboardInterrupt
+        return real(inp, buf, step0, step1, row0, loop)
+
+    monkeypatch.setattr(K, "run_kernel", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, tmp_path / "o", workers=1, log=lambda m: None)
+    assert not list((tmp_path / "o" / "points").glob("*.json"))  # resume reruns it

@@ -352,6 +352,7 @@ def run_point(scenario_json: str, save_traces: bool = False) -> dict[str, Any]:
     try:
         sc = parse_scenario(json.loads(scenario_json))
         ds = simulate(sc)
+        _raise_if_interrupted(ds)
         metrics = compute_metrics(ds)
         status, message = metrics["status"], ""
     except Exception as err:  # recorded with its reason, never silently dropped
@@ -432,11 +433,19 @@ def _machine_key(sc: Scenario) -> str:
     return json.dumps(sc.model_dump(by_alias=True).get("arm"), sort_keys=True, default=str)
 
 
+def _raise_if_interrupted(ds) -> None:
+    """A run stopped by Ctrl-C (in this thread) is not a result: never record it (it would
+    read as diverged and a resume would skip it); stop the sweep instead."""
+    if any(v.get("status") == "interrupted" for v in json.loads(ds.attrs["status"]).values()):
+        raise KeyboardInterrupt
+
+
 def _finish_point(save_traces: bool) -> Callable:
     """What a batch's worker thread does with a point's Dataset: the metrics."""
     def finish(ds):
         from .analysis.metrics import compute_metrics
 
+        _raise_if_interrupted(ds)
         metrics = compute_metrics(ds)
         return {"status": metrics["status"], "metrics": metrics, "message": "",
                 "traces": ds if save_traces else None}
