@@ -162,13 +162,19 @@ def test_the_static_trust_check_covers_the_bundled_steps():
 
 
 def test_bench_takes_registered_estimator_names():
-    from hydroftc.bench import ESTIMATOR_VARIANTS, bench_spec, estimator_variants
+    from hydroftc.bench import (
+        DEFAULT_ESTIMATORS,
+        ESTIMATOR_VARIANTS,
+        bench_spec,
+        resolve_estimators,
+    )
 
-    v = estimator_variants(["copy_passthrough", "jump_hold"])
+    v = resolve_estimators(["copy_passthrough", "jump_hold"])
     assert v["jump_hold"] == ESTIMATOR_VARIANTS["jump_hold"]
     assert v["copy_passthrough"] == {"label": "copy_passthrough",
                                      "estimator": "copy_passthrough", "feedback": "estimated"}
-    assert bench_spec("case1", 1, 0, 1.0).set["variants"] == ESTIMATOR_VARIANTS
+    assert bench_spec("case1", 1, 0, 1.0).set["variants"] == {
+        k: ESTIMATOR_VARIANTS[k] for k in DEFAULT_ESTIMATORS}
 
 
 def test_the_example_runs_through_the_fault_benchmark(tmp_path, plugin_runs):

@@ -174,14 +174,15 @@ variants = ["ftc_best"]
 """
 
 
-def test_sigkilled_sweep_resumes_to_the_uninterrupted_table(tmp_path):
+@pytest.mark.parametrize("workers", [1, 2])  # 2: threads of one process, killed in flight
+def test_sigkilled_sweep_resumes_to_the_uninterrupted_table(tmp_path, workers):
     spec = _write(tmp_path, TINY.format(t_end=0.3, stop=7))
     ref = run_sweep(spec, tmp_path / "ref", workers=1, log=lambda m: None)
     assert ref.ran == 6 and len(ref.table) == 6
     out = tmp_path / "killed"
     env = {**os.environ, "PYTHONPATH": SRC, "NUMBA_NUM_THREADS": "1"}
     proc = subprocess.Popen([sys.executable, "-m", "hydroftc.cli", "sweep", str(spec),
-                             "--out", str(out), "--workers", "1"], env=env,
+                             "--out", str(out), "--workers", str(workers)], env=env,
                             start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     deadline = time.time() + 300
@@ -260,3 +261,35 @@ def test_cli_sweep_runs_then_skips_finished_points(tmp_path):
     t = pd.read_parquet(out / "runs.parquet")
     assert list(t.columns[:3]) == ["point", "hash", "noise.seed"] and len(t) == 1
     assert (out / "stats.csv").read_text().startswith("variant,metric,n,mean")
+
+
+def test_thread_executor_prange_and_process_pool_give_the_same_table(tmp_path):
+    spec = _write(tmp_path, TINY.format(t_end=0.05, stop=5))
+    one = run_sweep(spec, tmp_path / "one", workers=1, log=lambda m: None)
+    thr = run_sweep(spec, tmp_path / "thr", workers=2, log=lambda m: None)
+    prg = run_sweep(spec, tmp_path / "prg", workers=2, method="prange", chunk=3,
+                    log=lambda m: None)
+    proc = run_sweep(spec, tmp_path / "proc", workers=2, pool="processes", log=lambda m: None)
+    assert one.ran == thr.ran == prg.ran == proc.ran == 4
+    for other in (thr, prg, proc):
+        assert compare_tables(one.table, other.table)
+    assert (thr.table["point_wall_time_s"] > 0).all()
+    with pytest.raises(Exception, match="pool"):
+        run_sweep(spec, tmp_path / "x", pool="nope", log=lambda m: None)
+
+
+def test_ctrl_c_in_a_run_stops_the_sweep_and_records_nothing(tmp_path, monkeypatch):
+    from hydroftc.engine import kernel as K
+
+    spec = _write(tmp_path, TINY.format(t_end=0.05, stop=3))
+    real = K.run_kernel
+
+    def interrupted(inp, buf, step0, step1, row0, loop=None):
+        if step1 > step0:  # a chunk of the run (not the compile call): Ctrl-C arrives
+            raise KeyboardInterrupt
+        return real(inp, buf, step0, step1, row0, loop)
+
+    monkeypatch.setattr(K, "run_kernel", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, tmp_path / "o", workers=1, log=lambda m: None)
+    assert not list((tmp_path / "o" / "points").glob("*.json"))  # resume reruns it
