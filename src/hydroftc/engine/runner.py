@@ -30,7 +30,7 @@ from ..control.trajectories import (
     stack_channels,
 )
 from ..engine import codegen
-from ..engine.layout import make_work, pack_params
+from ..engine.layout import make_work, pack_params, work_block
 from ..engine.status import Status
 from ..estimation.detector import JumpHoldGains, make_detector
 from ..estimation.ekf import EkfGains, make_ekf, reset
@@ -113,13 +113,17 @@ def with_time(sc: Scenario, *, dt: float | None = None, t_end: float | None = No
     return sc.replace(arm_checks=arm_checks, **changes) if changes else sc
 
 
-def initial_state(model: RobotModel, q0: np.ndarray) -> np.ndarray:
-    """Plant state at rest at q0 with the chamber pressures that hold it against gravity."""
+def initial_state(model: RobotModel, q0: np.ndarray, G: np.ndarray | None = None) -> np.ndarray:
+    """Plant state at rest at q0 with the chamber pressures that hold it against gravity.
+
+    G: the gravity torque at q0 (n,) N m if the caller has it (`build_setup` evaluates it
+    with the kernel's own compiled functions); default ``model.arm.gravity_torque(q0)``."""
     n = model.arm.n
     x = np.zeros(4 * n)
     sl = state_slices(n)
     x[sl["q"]] = q0
-    G = model.arm.gravity_torque(q0)
+    if G is None:
+        G = model.arm.gravity_torque(q0)
     tab = actuator_table(list(model.actuators))
     from ..model.hydraulics import H_A1, H_A2, H_PS, H_PT, _geometry_py
 
@@ -186,11 +190,6 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
     chans = reference_channels(sc.trajectory)
     traj, counts = stack_channels(chans)
     q0 = initial_pose(sc, model, chans)
-    x0 = initial_state(plant, q0)
-    if sc.trajectory.mode == "joint":  # start on the trajectory: zero initial tracking error
-        from ..control.trajectories import evaluate
-
-        x0[n:2 * n] = [evaluate(c, 0.0)[0, 1] for c in chans[:n]]
     ob = sc.observer
     # per-joint gains: a scalar or a list of n (the gain classes broadcast and check them)
     eso_g = EsoGains(n, ob.sigma1, ob.alpha1, ob.alpha2, ob.eta_f1, ob.eta_f2,
@@ -259,6 +258,16 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
             K.SenseInput(p_plant, faults, keys, sigma))
     n_save = n_steps // t.save_every + 1
     mod = codegen.generated_kernel(p_plant, p_model) if kernel == "generated" else K
+    # G(q0) = bias at qd = 0 with the kernel's kinematics and bias (compiled for the loop
+    # anyway: no separate compile of SerialArm's named-tuple functions at start-up)
+    w = make_work(p_plant)
+    mod.kinematics(p_plant, w, np.ascontiguousarray(q0, dtype=float))
+    mod.bias(p_plant, w, np.zeros(n))
+    x0 = initial_state(plant, q0, G=w[work_block(p_plant, "H")].copy())
+    if sc.trajectory.mode == "joint":  # start on the trajectory: zero initial tracking error
+        from ..control.trajectories import evaluate
+
+        x0[n:2 * n] = [evaluate(c, 0.0)[0, 1] for c in chans[:n]]
     return SimulationSetup(sc, plant, model, n_steps, n_save, x0, inputs, width, ekf_gains,
                            mod.run_loop)
 
