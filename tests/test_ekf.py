@@ -1,7 +1,7 @@
 """The gravity-referenced EKF (hydroftc.estimation.ekf) on synthetic plants.
 
-The plants are simulated here with the same `SerialArm` (exact model, RK4 at the EKF's
-step h = 1e-3 s, torque held over the step); the torque is a known input computed from the
+The plants are simulated here with the same arm (exact model: the engine's compiled (4) of
+the `SerialArm`, RK4 at the EKF's step h = 1e-3 s, torque held over the step); the torque is a known input computed from the
 TRUE state, so the fault does not disturb the plant and only the estimator sees it.
 
 Measured (encoder noise 1e-4 rad, default `EkfGains`, this file's seeds):
@@ -22,6 +22,7 @@ import pytest
 from hydroftc.engine.kernel import ekf_step
 from hydroftc.engine.offline import model_arrays
 from hydroftc.engine.offline import run_ekf_offline as run_offline
+from hydroftc.engine.physics import model_acceleration
 from hydroftc.estimation.ekf import EkfGains, make_ekf, reset
 from hydroftc.model.arm import SerialArm
 from hydroftc.model.library import paper_3dof
@@ -50,7 +51,15 @@ def simulate(plant, q0, qd0, t_end, ctrl, fault, sigma=SIGMA_ENC, tau_ext=None, 
     qd = np.array(qd0, dtype=float)
     ext = np.zeros(n) if tau_ext is None else np.asarray(tau_ext, dtype=float)
     Y, U, F = np.zeros((N, n)), np.zeros((N, n)), np.zeros((N, n))
-    fd = plant.forward_dynamics
+    # (4) compiled: the engine's model acceleration of the bare arm (rotary actuators, so
+    # J_a x3 = u; no wall), the same as SerialArm.forward_dynamics up to round-off
+    p, w = model_arrays(plant)
+    no_force = np.zeros(3)
+
+    def fd(q, qd, u):
+        out = np.zeros(n)
+        model_acceleration(p, w, q, qd, u, no_force, out)
+        return out
     for k in range(N):
         t = k * H
         tau = ctrl(t, q, qd)
