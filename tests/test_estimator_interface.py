@@ -199,3 +199,27 @@ def test_the_generic_kernel_runs_a_plugin_like_the_generated_one():
     a, b = out["generated"], out["generic"]
     assert a["status"] == b["status"] == "ok" and a["rows"] == b["rows"]
     np.testing.assert_allclose(b["out"], a["out"], rtol=1e-12, atol=1e-12)
+
+
+def test_a_new_process_registers_the_plugins_named_in_the_environment():
+    """$HYDROFTC_ESTIMATOR_MODULES (register_estimator appends its module): how spawned
+    sweep workers and the command line find a plug-in."""
+    import os
+    import subprocess
+
+    from hydroftc.estimation.interface import MODULES_ENV
+
+    assert "plugin_estimator" in os.environ[MODULES_ENV].split(",")
+    code = ("from hydroftc.scenario import load_scenario; "
+            "sc = load_scenario('case1').replace(**{'variants.no_ftc.estimator': "
+            "'alpha_beta'}); print(sc.variants['no_ftc'].estimator)")
+    src = str(Path(__file__).resolve().parent.parent / "src")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([src, str(EXAMPLES)]),
+           MODULES_ENV: "my_estimator"}
+    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode == 0 and res.stdout.strip() == "alpha_beta", res.stderr
+    env[MODULES_ENV] = ""
+    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode != 0 and "variants.no_ftc.estimator" in res.stderr
