@@ -181,17 +181,20 @@ def test_sigkilled_sweep_resumes_to_the_uninterrupted_table(tmp_path, workers):
     assert ref.ran == 6 and len(ref.table) == 6
     out = tmp_path / "killed"
     env = {**os.environ, "PYTHONPATH": SRC, "NUMBA_NUM_THREADS": "1"}
-    proc = subprocess.Popen([sys.executable, "-m", "hydroftc.cli", "sweep", str(spec),
-                             "--out", str(out), "--workers", str(workers)], env=env,
-                            start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    err_log = tmp_path / "killed.stderr"
+    with open(err_log, "wb") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "hydroftc.cli", "sweep", str(spec),
+                                 "--out", str(out), "--workers", str(workers)], env=env,
+                                start_new_session=True, stdout=subprocess.DEVNULL,
+                                stderr=err)
     deadline = time.time() + 300
     try:
         while time.time() < deadline:
             n = len(list((out / "points").glob("*.json"))) if (out / "points").exists() else 0
             if n >= 2:
                 break
-            assert proc.poll() is None, "the sweep ended before it could be killed"
+            assert proc.poll() is None, ("the sweep ended before it could be killed: "
+                                         + err_log.read_text()[-3000:])
             time.sleep(0.01)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
