@@ -229,3 +229,18 @@ def test_a_new_process_registers_the_plugins_named_in_the_environment():
     res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                          text=True, timeout=120)
     assert res.returncode != 0 and "variants.no_ftc.estimator" in res.stderr
+
+
+def test_an_unimportable_plugin_module_in_the_environment_is_reported_not_fatal(monkeypatch):
+    """A process started from one that registered a plug-in inherits its module name in
+    $HYDROFTC_ESTIMATOR_MODULES but may not see its folder (a CLI run elsewhere, a test
+    subprocess): the bundled estimators still load, with a warning naming the module, and
+    asking for the missing estimator names the module in the error."""
+    from hydroftc.estimation.interface import MODULES_ENV, estimator_names, get_estimator
+
+    monkeypatch.setenv(MODULES_ENV, "hydroftc_no_such_plugin_module_7f3")
+    with pytest.warns(RuntimeWarning, match="hydroftc_no_such_plugin_module_7f3"):
+        names = estimator_names()
+    assert {"paper_eso", "jump_hold", "gravity_ekf", "passthrough"} <= set(names)
+    with pytest.raises(KeyError, match="not importable here"):
+        get_estimator("an_estimator_of_that_module")

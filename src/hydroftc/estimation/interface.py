@@ -32,6 +32,7 @@ from __future__ import annotations
 import importlib
 import os
 import sys
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -159,6 +160,7 @@ KERNEL_MODULE = "hydroftc.engine.kernel"
 MODULES_ENV = "HYDROFTC_ESTIMATOR_MODULES"
 
 _REGISTRY: dict[str, EstimatorSpec] = {}
+_UNIMPORTABLE: dict[str, str] = {}  # plug-in modules of $HYDROFTC_ESTIMATOR_MODULES -> error
 
 
 def register_estimator(spec: EstimatorSpec, *, replace: bool = False) -> EstimatorSpec:
@@ -190,8 +192,10 @@ def get_estimator(name: str) -> EstimatorSpec:
     try:
         return _REGISTRY[name]
     except KeyError:
+        skipped = "".join(f"; {MODULES_ENV} names {m!r}, not importable here: {e}"
+                          for m, e in _UNIMPORTABLE.items())
         raise KeyError(f"estimator {name!r} is not registered (registered: "
-                       f"{', '.join(estimator_names())})") from None
+                       f"{', '.join(estimator_names())}{skipped})") from None
 
 
 def estimator_names() -> list[str]:
@@ -205,5 +209,14 @@ def _load_bundled() -> None:
     # plug-in modules named in $HYDROFTC_ESTIMATOR_MODULES too (spawned sweep workers)
     importlib.import_module("hydroftc.estimation.bundled")
     for mod in os.environ.get(MODULES_ENV, "").split(","):
-        if mod and mod not in sys.modules:
-            importlib.import_module(mod)
+        if mod and mod not in sys.modules and mod not in _UNIMPORTABLE:
+            try:
+                importlib.import_module(mod)
+            except ImportError as err:
+                # a process started from one that registered a plug-in may not see its
+                # folder (e.g. a command run from elsewhere): its estimators are then
+                # not registered here, which the scenario check reports by name
+                _UNIMPORTABLE[mod] = str(err)
+                warnings.warn(f"{MODULES_ENV}: plug-in module {mod!r} not importable "
+                              f"here ({err}); its estimators are not registered",
+                              RuntimeWarning, stacklevel=2)
