@@ -75,6 +75,8 @@ class HybridGains:
     noise_ratio: float = 1.6  # noisy when innovation sd > ratio x assumed sd
     stuck_samples: int = 200  # identical readings in a row => stuck (with assumed noise)
     force_threshold: float = 1.0  # N
+    erratic_tau: float = 0.5  # s, window of the jump rate
+    erratic_jumps: float = 4.0  # more jumps than this per window: the channel is erratic
     k_post: float = 3.0  # slow-fault flag: beyond k_post posterior sd (and the gate)
     change_tau: float = 0.05  # s, window of the innovation change test (slow channel)
     change_k: float = 2.5  # test threshold in standard deviations of the windowed mean
@@ -95,7 +97,7 @@ class HybridParams(NamedTuple):
 
 # indices into HybridParams.sc
 SC_THR, SC_NCONF, SC_D, SC_R0, SC_LAMV, SC_RATIO2, SC_STUCK, SC_FTHR, SC_FD, SC_SIG2, \
-    SC_KSIG, SC_LAMC, SC_CTHR, SC_BR, SC_BF, SC_KP = range(16)
+    SC_KSIG, SC_LAMC, SC_CTHR, SC_BR, SC_BF, SC_KP, SC_JDEC, SC_JMAX = range(18)
 
 
 class HybridState(NamedTuple):
@@ -130,6 +132,9 @@ class HybridState(NamedTuple):
     fm_: np.ndarray  # (3,) model force
     fprev: np.ndarray  # (n,) slow fault before the EKF block
     cus: np.ndarray  # (n,) windowed mean of the normalised innovations
+    jrate: np.ndarray  # (n,) jumps in the recent window
+    erratic: np.ndarray  # (n,) 0/1: jumps too often (an unmodelled fault: sinusoid ...)
+    ve: np.ndarray  # (n,) EKF block-innovation variance
 
 
 def make_hybrid(g: HybridGains, n: int, h: float, sigma_enc: float, sigma_force: float = 0.0,
@@ -145,7 +150,7 @@ def make_hybrid(g: HybridGains, n: int, h: float, sigma_enc: float, sigma_force:
     Po, Go = zoh(Ao, Bo, h)
     D = max(1, int(round(g.block_s / h)))
     sig = max(sigma_enc, 1e-6)
-    sc = np.zeros(16)
+    sc = np.zeros(18)
     sc[SC_THR] = max(g.k_sigma * sigma_enc, np.deg2rad(g.r_min_deg))
     sc[SC_NCONF] = g.n_confirm
     sc[SC_D] = D
@@ -163,6 +168,8 @@ def make_hybrid(g: HybridGains, n: int, h: float, sigma_enc: float, sigma_force:
     sc[SC_BR] = np.deg2rad(g.boost_r_deg) ** 2
     sc[SC_BF] = np.deg2rad(g.boost_f_deg) ** 2
     sc[SC_KP] = g.k_post
+    sc[SC_JDEC] = np.exp(-h / g.erratic_tau)
+    sc[SC_JMAX] = g.erratic_jumps
     N = 4 * n + 1
     qdiag = np.concatenate([np.full(n, 1e-10), np.full(n, g.sigma_a**2),
                             np.full(n, g.sigma_f**2), np.full(n, g.sigma_r**2),
@@ -182,7 +189,7 @@ def make_hybrid(g: HybridGains, n: int, h: float, sigma_enc: float, sigma_force:
     state = HybridState(z((n, 3)), z(n), z(n), z(n), z(N), P0, z(n), z(n), z(3), z(2),
                         np.full(n, sig**2), z(n), z(n), z(n), z(n), z(n), z(3),
                         z(n), z(n), z(n), z(n), z(n), z(3), z((N, N)), z((N, N)), z(N), z(N),
-                        z(3), z(n), z(n))
+                        z(3), z(n), z(n), z(n), z(n), np.full(n, sig**2 / D))
     return params, state
 
 
@@ -294,8 +301,24 @@ def _ekf_block(P_, S, p_m, wm):
         Pm[r, r] += P_.qdiag[r] * H
     # update, joint by joint (scalar measurements)
     cmid = 0.5 * (nb - 1) * _H_of(P_)
+    frozen = False
     for j in range(n):
-        if S.stuck[j] != 0.0 or (S.blk[1] != 0.0):
+        if S.noisy[j] != 0.0 or S.erratic[j] != 0.0 or S.stuck[j] != 0.0:
+            # unreliable encoder: its joint's EKF states follow the abrupt channel's ESO
+            # (decoupled fallback), so that its model error cannot drag the other joints
+            frozen = True
+            x[j] = S.zj[j, 0] + x[2 * n + j]
+            x[n + j] = S.zj[j, 1]
+            x[3 * n + j] = 0.0
+            for m in range(N):
+                for jj in (j, n + j, 3 * n + j):
+                    Pm[jj, m] = 0.0
+                    Pm[m, jj] = 0.0
+            Pm[j, j] = P_.sc[SC_R0]
+            Pm[n + j, n + j] = P_.sc[SC_R0] * 1e4
+            Pm[3 * n + j, 3 * n + j] = P_.sc[SC_R0]
+    for j in range(n):
+        if S.stuck[j] != 0.0 or S.noisy[j] != 0.0 or S.erratic[j] != 0.0 or S.blk[1] != 0.0:
             continue
         for m in range(N):
             S.hrow[m] = 0.0
@@ -307,7 +330,11 @@ def _ekf_block(P_, S, p_m, wm):
         for m in range(N):
             zpred += S.hrow[m] * x[m]
         nu = S.zsum[j] / nb - zpred
-        rj = max(S.var[j], P_.sc[SC_R0]) / nb + 1e-14
+        S.ve[j] += P_.sc[SC_LAMC] * (nu * nu - S.ve[j])
+        rj = P_.sc[SC_R0] / nb + 1e-14
+        if S.noisy[j] != 0.0 or S.erratic[j] != 0.0:
+            # unmodelled reading (extra noise, oscillation): no credit for averaging
+            rj = max(S.var[j], S.ve[j], P_.sc[SC_R0])
         # g = P h^T, s = h P h^T + r
         s = rj
         for r in range(N):
@@ -332,6 +359,21 @@ def _ekf_block(P_, S, p_m, wm):
                 S.g[r] = v
             for m in range(N):
                 s += S.hrow[m] * S.g[m]
+        if frozen:
+            # the fault states and theta are held ("consider" states, Schmidt) while a
+            # channel is unreliable: gain K = g / s with those rows 0, Joseph form
+            # P' = P - K g^T - g K^T + s K K^T
+            # every fault state and theta are held: a reading the model cannot explain
+            # on one joint must not be written into the others' faults
+            for r in range(N):
+                T[0, r] = S.g[r] / s if r < 2 * n else 0.0
+            for r in range(N):
+                x[r] += T[0, r] * nu
+            for r in range(N):
+                for c in range(N):
+                    Pm[r, c] += (-T[0, r] * S.g[c] - S.g[r] * T[0, c]
+                                 + s * T[0, r] * T[0, c])
+            continue
         for r in range(N):
             x[r] += S.g[r] * nu / s
         for r in range(N):
@@ -417,7 +459,12 @@ def hybrid_step(params, state, inp, k, h, out):
         fs = S.x[fs_off + j]
         yc = y[j] - S.fa[j] - fs
         r = yc - S.zj[j, 0]
-        gated = abs(r) > thr or S.stuck[j] != 0.0
+        S.jrate[j] *= P_.sc[SC_JDEC]
+        if S.jrate[j] > P_.sc[SC_JMAX]:
+            S.erratic[j] = 1.0
+        elif S.jrate[j] < 0.5:
+            S.erratic[j] = 0.0
+        gated = (abs(r) > thr and S.erratic[j] == 0.0) or S.stuck[j] != 0.0
         if gated and S.stuck[j] == 0.0:
             S.acc[j] += r
             S.count[j] += 1.0
@@ -426,6 +473,7 @@ def hybrid_step(params, state, inp, k, h, out):
                 S.fa[j] += S.acc[j] / S.count[j]
                 S.acc[j] = 0.0
                 S.count[j] = 0.0
+                S.jrate[j] += 1.0
                 gated = False
                 yc = y[j] - S.fa[j] - fs
         elif not gated:
@@ -491,7 +539,7 @@ def hybrid_step(params, state, inp, k, h, out):
         out.q[j] = S.zj[j, 0]
         out.qd[j] = S.zj[j, 1]
         f = S.fa[j] + S.x[fs_off + j]
-        if S.noisy[j] != 0.0 or S.stuck[j] != 0.0:
+        if S.erratic[j] != 0.0 or S.stuck[j] != 0.0 or S.noisy[j] != 0.0:
             f = y[j] - S.zj[j, 0]
         out.f1[j] = f
         out.y_hat[j] = S.zj[j, 0] + S.fa[j] + S.x[fs_off + j]
@@ -499,7 +547,7 @@ def hybrid_step(params, state, inp, k, h, out):
         thr_s = max(thr0, P_.sc[SC_KP] * np.sqrt(max(S.P[fs_off + j, fs_off + j], 0.0)))
         fsj = S.x[fs_off + j]
         up = abs(S.fa[j]) > thr0 or abs(fsj) > thr_s or abs(f) > thr_s
-        if S.noisy[j] != 0.0 or S.stuck[j] != 0.0 or up:
+        if S.noisy[j] != 0.0 or S.stuck[j] != 0.0 or S.erratic[j] != 0.0 or up:
             S.flag[j] = 1.0
         elif abs(S.fa[j]) < 0.5 * thr0 and abs(fsj) < 0.5 * thr_s and abs(f) < 0.5 * thr_s:
             S.flag[j] = 0.0
