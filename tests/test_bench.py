@@ -162,7 +162,7 @@ def test_catalogue_is_deterministic_and_covers_every_class(machine):
         assert 0.9 <= p["model_mismatch.mass_scale"] <= 1.1
     pts = expand(bench_spec(machine, runs=2, seed=5, t_end=4.0))  # every point validates
     assert len(pts) == len(a)
-    assert all(set(pt.scenario.variants) == {"paper_eso", "jump_hold", "gravity_ekf"}
+    assert all(set(pt.scenario.variants) == {"paper_eso", "jump_hold", "gravity_ekf", "hybrid"}
                for pt in pts)
 
 
@@ -173,8 +173,8 @@ def test_bench_cli_writes_scoreboard_and_heatmap(tmp_path):
                                  "--out", str(out)])
     assert r.exit_code == 0, r.output
     board = pd.read_csv(out / "scoreboard.csv")
-    assert len(board) == 3 * len(CLASSES["case1"])
-    assert set(board["estimator"]) == {"paper_eso", "jump_hold", "gravity_ekf"}
+    assert len(board) == 4 * len(CLASSES["case1"])
+    assert set(board["estimator"]) == {"paper_eso", "jump_hold", "gravity_ekf", "hybrid"}
     ff = board[board["class"] == "fault_free"]
     assert ff["missed_rate"].isna().all()
     assert (out / "heatmap.png").stat().st_size > 1000

@@ -43,6 +43,8 @@ ESTIMATOR_VARIANTS: dict[str, dict[str, str]] = {
                   "feedback": "estimated"},
     "gravity_ekf": {"label": "hydroftc gravity-referenced EKF", "estimator": "gravity_ekf",
                     "feedback": "estimated"},
+    "hybrid": {"label": "hydroftc hybrid estimator (jump-hold + identifying EKF)",
+               "estimator": "hybrid", "feedback": "estimated"},
 }
 
 #: Fault classes per machine (case1: free motion; case2: contact with the wall).
@@ -177,14 +179,25 @@ def estimator_variants(estimators=None) -> dict[str, dict[str, str]]:
 
 
 def bench_spec(machine: str = "case1", runs: int = 20, seed: int = 0,
-               t_end: float | None = None, estimators=None) -> SweepSpec:
+               t_end: float | None = None, estimators=None,
+               overrides: dict[str, Any] | None = None,
+               classes: list[str] | None = None) -> SweepSpec:
     """The catalogue as a sweep spec (list mode; the estimators as variants:
-    `estimator_variants`)."""
+    `estimator_variants`). overrides: dot paths set in every point after the draws (e.g.
+    ``{"noise.encoder_deg": 0.05, "model_mismatch.mass_scale": 1.0}`` fixes a nuisance
+    axis); classes: only these classes of the machine (their draws are unchanged)."""
     fixed: dict[str, Any] = {"variants": estimator_variants(estimators)}
     if t_end is not None:
         fixed["time.t_end"] = float(t_end)
-    return SweepSpec(base=machine, mode="list", set=fixed,
-                     points=catalogue(machine, runs, seed, t_end),
+    points = catalogue(machine, runs, seed, t_end)
+    if classes is not None:
+        unknown = sorted(set(classes) - set(CLASSES[machine]))
+        if unknown:
+            raise ValueError(f"classes: {unknown} not in {machine}'s {CLASSES[machine]}")
+        points = [p for p in points if p["meta.class"] in classes]
+    for p in points:
+        p.update(overrides or {})
+    return SweepSpec(base=machine, mode="list", set=fixed, points=points,
                      group_by=["meta.class"])
 
 
@@ -381,13 +394,14 @@ def bench_faults(out: str | Path, *, machine: str = "case1", runs: int = 20, see
                  t_end: float | None = None, workers: int | None = None,
                  dask: str | None = None, log: Callable[[str], None] | None = None,
                  progress: Callable[[int, int, float | None], None] | None = None,
-                 estimators=None) -> BenchResult:
+                 estimators=None, overrides: dict[str, Any] | None = None,
+                 classes: list[str] | None = None) -> BenchResult:
     """Run the catalogue (resumable) and write ``scores.parquet``, ``scoreboard.csv``,
     ``scoreboard.md`` and ``heatmap.png`` into `out` next to the sweep's files.
     estimators: the estimators benchmarked (`estimator_variants`: default
     `ESTIMATOR_VARIANTS`; names of registered estimators, plug-ins included)."""
     out = Path(out)
-    spec = bench_spec(machine, runs, seed, t_end, estimators)
+    spec = bench_spec(machine, runs, seed, t_end, estimators, overrides, classes)
     res = sweep(spec, out, workers=workers, dask=dask, log=log, progress=progress)
     table = res.table
     scores = score_runs(table)

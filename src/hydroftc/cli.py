@@ -467,16 +467,36 @@ def bench_faults_cmd(
         seed: int = typer.Option(0, "--seed", help="seed of the catalogue generator"),
         t_end: float = typer.Option(None, "--t-end", help="horizon of every run, s"),
         workers: int = typer.Option(None, "--workers", help="local pool size"),
-        dask: str = typer.Option(None, "--dask", help="scheduler address or 'local'")):
+        dask: str = typer.Option(None, "--dask", help="scheduler address or 'local'"),
+        estimator: list[str] = typer.Option(None, "--estimator",
+                                            help="benchmark this registered estimator "
+                                                 "(repeat; default: the bundled set)"),
+        set_: list[str] = typer.Option(None, "--set",
+                                       help="KEY=VALUE dot path set in every run after the "
+                                            "draws, e.g. noise.encoder_deg=0.05 (repeat)"),
+        classes: list[str] = typer.Option(None, "--class",
+                                          help="only this fault class (repeat)")):
     """The sensor-fault catalogue on a bundled machine and its scoreboard (estimator x class)."""
     from .bench import bench_faults
     from .sweeps import SweepSpecError
 
     if runs < 1:
         _fail("--runs: must be >= 1")
+    overrides = {}
+    for item in set_ or []:
+        key, sep, val = item.partition("=")
+        if not sep or not key:
+            _fail(f"--set: {item!r} is not KEY=VALUE")
+        try:
+            overrides[key] = json.loads(val)
+        except json.JSONDecodeError:
+            overrides[key] = val
     try:
         res = bench_faults(out, machine=machine, runs=runs, seed=seed, t_end=t_end,
-                           workers=workers, dask=dask, log=lambda m: typer.echo(m, err=True))
+                           workers=workers, dask=dask, log=lambda m: typer.echo(m, err=True),
+                           estimators=list(estimator) if estimator else None,
+                           overrides=overrides or None,
+                           classes=list(classes) if classes else None)
     except (SweepSpecError, ScenarioError, ValueError) as err:
         _fail(str(err))
     typer.echo(res.markdown)

@@ -171,3 +171,18 @@ BUNDLED = (
 )
 for _spec in BUNDLED:
     register_estimator(_spec, replace=True)
+
+
+def _make_hybrid(ctx: EstimatorContext):
+    from .hybrid import make
+
+    return make(ctx)
+
+
+#: hydroftc's hybrid estimator (issue 13): jump-hold abrupt channel + identifying EKF slow
+#: channel (estimation/hybrid.py); a step outside the kernel, called like a plug-in's.
+HYBRID = register_estimator(EstimatorSpec(
+    "hybrid", "hydroftc.estimation.hybrid:hybrid_step", _make_hybrid,
+    "hydroftc's hybrid estimator: jump-hold abrupt channel + EKF slow channel with a "
+    "first-order fault model and online mass-scale identification (estimation/hybrid.py)"),
+    replace=True)
