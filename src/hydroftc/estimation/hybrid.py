@@ -75,6 +75,9 @@ class HybridGains:
     noise_ratio: float = 1.6  # noisy when innovation sd > ratio x assumed sd
     stuck_samples: int = 200  # identical readings in a row => stuck (with assumed noise)
     force_threshold: float = 1.0  # N
+    theta_sd_max: float = 0.03  # theta feeds the abrupt channel only once identified
+    sd_max_deg: float = 1.5  # the slow fault counts only once its posterior sd is below
+    engage_tau: float = 0.2  # s, the slow fault is engaged / released over this time
     erratic_tau: float = 0.5  # s, window of the jump rate
     erratic_jumps: float = 4.0  # more jumps than this per window: the channel is erratic
     k_post: float = 3.0  # slow-fault flag: beyond k_post posterior sd (and the gate)
@@ -97,7 +100,7 @@ class HybridParams(NamedTuple):
 
 # indices into HybridParams.sc
 SC_THR, SC_NCONF, SC_D, SC_R0, SC_LAMV, SC_RATIO2, SC_STUCK, SC_FTHR, SC_FD, SC_SIG2, \
-    SC_KSIG, SC_LAMC, SC_CTHR, SC_BR, SC_BF, SC_KP, SC_JDEC, SC_JMAX = range(18)
+    SC_KSIG, SC_LAMC, SC_CTHR, SC_BR, SC_BF, SC_KP, SC_JDEC, SC_JMAX, SC_ENG, SC_SDMAX, SC_THSD, SC_F0, SC_QD0, SC_RR0 = range(24)
 
 
 class HybridState(NamedTuple):
@@ -130,7 +133,11 @@ class HybridState(NamedTuple):
     g: np.ndarray  # (N,) gain
     hrow: np.ndarray  # (N,)
     fm_: np.ndarray  # (3,) model force
-    fprev: np.ndarray  # (n,) slow fault before the EKF block
+    fprev: np.ndarray  # (n,) unused (kept for the layout)
+    fsu: np.ndarray  # (n,) applied slow fault: w f_s
+    w: np.ndarray  # (n,) engagement of the slow fault (0: insignificant, 1: applied)
+    wt: np.ndarray  # (n,) its target (significance test with hysteresis)
+    sleep: np.ndarray  # (1,) 1 while the slow channel sleeps (contact)
     cus: np.ndarray  # (n,) windowed mean of the normalised innovations
     jrate: np.ndarray  # (n,) jumps in the recent window
     erratic: np.ndarray  # (n,) 0/1: jumps too often (an unmodelled fault: sinusoid ...)
@@ -150,7 +157,7 @@ def make_hybrid(g: HybridGains, n: int, h: float, sigma_enc: float, sigma_force:
     Po, Go = zoh(Ao, Bo, h)
     D = max(1, int(round(g.block_s / h)))
     sig = max(sigma_enc, 1e-6)
-    sc = np.zeros(18)
+    sc = np.zeros(24)
     sc[SC_THR] = max(g.k_sigma * sigma_enc, np.deg2rad(g.r_min_deg))
     sc[SC_NCONF] = g.n_confirm
     sc[SC_D] = D
@@ -170,6 +177,12 @@ def make_hybrid(g: HybridGains, n: int, h: float, sigma_enc: float, sigma_force:
     sc[SC_KP] = g.k_post
     sc[SC_JDEC] = np.exp(-h / g.erratic_tau)
     sc[SC_JMAX] = g.erratic_jumps
+    sc[SC_ENG] = g.engage_tau
+    sc[SC_SDMAX] = np.deg2rad(g.sd_max_deg)
+    sc[SC_THSD] = g.theta_sd_max
+    sc[SC_F0] = np.deg2rad(g.f0_deg) ** 2
+    sc[SC_QD0] = g.qd0**2
+    sc[SC_RR0] = np.deg2rad(g.r0_deg) ** 2
     N = 4 * n + 1
     qdiag = np.concatenate([np.full(n, 1e-10), np.full(n, g.sigma_a**2),
                             np.full(n, g.sigma_f**2), np.full(n, g.sigma_r**2),
@@ -189,7 +202,8 @@ def make_hybrid(g: HybridGains, n: int, h: float, sigma_enc: float, sigma_force:
     state = HybridState(z((n, 3)), z(n), z(n), z(n), z(N), P0, z(n), z(n), z(3), z(2),
                         np.full(n, sig**2), z(n), z(n), z(n), z(n), z(n), z(3),
                         z(n), z(n), z(n), z(n), z(n), z(3), z((N, N)), z((N, N)), z(N), z(N),
-                        z(3), z(n), z(n), z(n), z(n), np.full(n, sig**2 / D))
+                        z(3), z(n), z(n), z(n), z(n), np.full(n, sig**2 / D), z(n), z(n),
+                        z(n), z(1))
     return params, state
 
 
@@ -242,6 +256,34 @@ def _ekf_block(P_, S, p_m, wm):
     # block means of the inputs
     for k in range(3):
         S.f_net[k] = S.fsum[k] / nb
+    # in contact the wall (stiff, K_e J^T J, not in this model's Jacobian) dominates the
+    # dynamics and the force sensor itself is suspect: the slow channel sleeps (a
+    # free-motion channel), its angle and velocity following the abrupt channel's ESO
+    for k in range(3):
+        if abs(S.f_net[k]) > 0.5:
+            for i in range(n):
+                x[i] = S.zj[i, 0] + S.fsu[i] - x[2 * n + i]
+                x[n + i] = S.zj[i, 1]
+            S.sleep[0] = 1.0
+            return True
+    if S.sleep[0] != 0.0:
+        # waking up: the angle, velocity and fault states start again from their prior
+        # (theta, identified in free motion, is kept)
+        S.sleep[0] = 0.0
+        f0 = P_.sc[SC_F0]
+        for i in range(n):
+            for jj in (i, n + i, 2 * n + i, 3 * n + i):
+                for m in range(N):
+                    S.P[jj, m] = 0.0
+                    S.P[m, jj] = 0.0
+        for i in range(n):
+            S.P[i, i] = f0 + P_.sc[SC_R0]
+            S.P[2 * n + i, 2 * n + i] = f0
+            S.P[i, 2 * n + i] = -f0
+            S.P[2 * n + i, i] = -f0
+            S.P[n + i, n + i] = P_.sc[SC_QD0]
+            S.P[3 * n + i, 3 * n + i] = P_.sc[SC_RR0]
+            x[3 * n + i] = 0.0
     # q_c, qd_c = current estimate
     for i in range(n):
         S.q_c[i] = x[i]
@@ -307,7 +349,7 @@ def _ekf_block(P_, S, p_m, wm):
             # unreliable encoder: its joint's EKF states follow the abrupt channel's ESO
             # (decoupled fallback), so that its model error cannot drag the other joints
             frozen = True
-            x[j] = S.zj[j, 0] + x[2 * n + j]
+            x[j] = S.zj[j, 0] + S.fsu[j] - x[2 * n + j]
             x[n + j] = S.zj[j, 1]
             x[3 * n + j] = 0.0
             for m in range(N):
@@ -409,6 +451,9 @@ def hybrid_step(params, state, inp, k, h, out):
             S.zj[j, 1] = inp.v0[j]
             S.zj[j, 2] = 0.0
             S.fa[j] = 0.0
+            S.fsu[j] = 0.0
+            S.w[j] = 0.0
+            S.wt[j] = 0.0
             S.acc[j] = 0.0
             S.count[j] = 0.0
             S.x[j] = y[j]
@@ -434,7 +479,8 @@ def hybrid_step(params, state, inp, k, h, out):
         # slow channel's start-up transient cannot fake a jump
         S.q_c[j] = y[j] - S.fa[j]
         S.qd_c[j] = S.zj[j, 1]
-    th = S.x[N - 1]
+    # theta (mass scale) in the abrupt channel's model only once identified
+    th = S.x[N - 1] if S.P[N - 1, N - 1] < P_.sc[SC_THSD] ** 2 else 0.0
     if not _dyn(inp.p_m, inp.wm, S.q_c, S.qd_c, inp.x3m, S.f_net, th, S.a, S.phi, S.tmp):
         return 3
     # ---- stuck monitor ------------------------------------------------------------------
@@ -456,7 +502,7 @@ def hybrid_step(params, state, inp, k, h, out):
         thr = thr0
         if S.noisy[j] != 0.0:
             thr = max(thr0, P_.sc[SC_KSIG] * np.sqrt(S.var[j]))
-        fs = S.x[fs_off + j]
+        fs = S.fsu[j]
         yc = y[j] - S.fa[j] - fs
         r = yc - S.zj[j, 0]
         S.jrate[j] *= P_.sc[SC_JDEC]
@@ -508,12 +554,25 @@ def hybrid_step(params, state, inp, k, h, out):
     if gated_any != 0.0:
         S.blk[1] = 1.0
     if S.blk[0] >= P_.sc[SC_D]:
-        for j in range(n):
-            S.fprev[j] = S.x[fs_off + j]
+        dtb = S.blk[0] * h
         if not _ekf_block(P_, S, inp.p_m, inp.wm):
             return 3
-        for j in range(n):  # the angle estimate moves with the slow fault estimate
-            S.zj[j, 0] -= S.x[fs_off + j] - S.fprev[j]
+        kp = P_.sc[SC_KP]
+        for j in range(n):
+            # the slow fault is applied only while significant (beyond kp posterior sd,
+            # released below kp - 1), engaged and released gradually (engage_tau): a
+            # weakly observable fault (slow motion, start-up) does not move the estimate
+            fsj = S.x[fs_off + j]
+            sd = np.sqrt(max(S.P[fs_off + j, fs_off + j], 0.0))
+            if abs(fsj) > kp * sd and sd < P_.sc[SC_SDMAX]:
+                S.wt[j] = 1.0
+            elif abs(fsj) < (kp - 1.0) * sd or sd > 1.5 * P_.sc[SC_SDMAX]:
+                S.wt[j] = 0.0
+            dw = dtb / P_.sc[SC_ENG]
+            S.w[j] += min(max(S.wt[j] - S.w[j], -dw), dw)
+            new = S.w[j] * fsj
+            S.zj[j, 0] -= new - S.fsu[j]  # the angle estimate moves with it
+            S.fsu[j] = new
         for j in range(n):
             S.zsum[j] = 0.0
             S.x3sum[j] = 0.0
@@ -538,14 +597,14 @@ def hybrid_step(params, state, inp, k, h, out):
     for j in range(n):
         out.q[j] = S.zj[j, 0]
         out.qd[j] = S.zj[j, 1]
-        f = S.fa[j] + S.x[fs_off + j]
+        f = S.fa[j] + S.fsu[j]
         if S.erratic[j] != 0.0 or S.stuck[j] != 0.0 or S.noisy[j] != 0.0:
             f = y[j] - S.zj[j, 0]
         out.f1[j] = f
-        out.y_hat[j] = S.zj[j, 0] + S.fa[j] + S.x[fs_off + j]
+        out.y_hat[j] = S.zj[j, 0] + S.fa[j] + S.fsu[j]
         # slow part: significant only beyond k_p posterior standard deviations
         thr_s = max(thr0, P_.sc[SC_KP] * np.sqrt(max(S.P[fs_off + j, fs_off + j], 0.0)))
-        fsj = S.x[fs_off + j]
+        fsj = S.x[fs_off + j] if S.wt[j] != 0.0 else 0.0
         up = abs(S.fa[j]) > thr0 or abs(fsj) > thr_s or abs(f) > thr_s
         if S.noisy[j] != 0.0 or S.stuck[j] != 0.0 or S.erratic[j] != 0.0 or up:
             S.flag[j] = 1.0
