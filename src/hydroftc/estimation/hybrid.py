@@ -76,8 +76,9 @@ class HybridGains:
     stuck_samples: int = 200  # identical readings in a row => stuck (with assumed noise)
     force_threshold: float = 1.0  # N
     theta_sd_max: float = 0.03  # theta feeds the abrupt channel only once identified
-    sd_max_deg: float = 1.5  # the slow fault counts only once its posterior sd is below
-    engage_tau: float = 0.2  # s, the slow fault is engaged / released over this time
+    k_engage: float = 2.0  # the slow fault is applied beyond k_engage posterior sd
+    sd_max_deg: float = 2.0  # the slow fault counts only once its posterior sd is below
+    engage_tau: float = 0.05  # s, the slow fault is engaged / released over this time
     erratic_tau: float = 0.5  # s, window of the jump rate
     erratic_jumps: float = 4.0  # more jumps than this per window: the channel is erratic
     k_post: float = 3.0  # slow-fault flag: beyond k_post posterior sd (and the gate)
@@ -100,7 +101,7 @@ class HybridParams(NamedTuple):
 
 # indices into HybridParams.sc
 SC_THR, SC_NCONF, SC_D, SC_R0, SC_LAMV, SC_RATIO2, SC_STUCK, SC_FTHR, SC_FD, SC_SIG2, \
-    SC_KSIG, SC_LAMC, SC_CTHR, SC_BR, SC_BF, SC_KP, SC_JDEC, SC_JMAX, SC_ENG, SC_SDMAX, SC_THSD, SC_F0, SC_QD0, SC_RR0 = range(24)
+    SC_KSIG, SC_LAMC, SC_CTHR, SC_BR, SC_BF, SC_KP, SC_JDEC, SC_JMAX, SC_ENG, SC_SDMAX, SC_THSD, SC_F0, SC_QD0, SC_RR0, SC_KENG = range(25)
 
 
 class HybridState(NamedTuple):
@@ -157,7 +158,7 @@ def make_hybrid(g: HybridGains, n: int, h: float, sigma_enc: float, sigma_force:
     Po, Go = zoh(Ao, Bo, h)
     D = max(1, int(round(g.block_s / h)))
     sig = max(sigma_enc, 1e-6)
-    sc = np.zeros(24)
+    sc = np.zeros(25)
     sc[SC_THR] = max(g.k_sigma * sigma_enc, np.deg2rad(g.r_min_deg))
     sc[SC_NCONF] = g.n_confirm
     sc[SC_D] = D
@@ -181,6 +182,7 @@ def make_hybrid(g: HybridGains, n: int, h: float, sigma_enc: float, sigma_force:
     sc[SC_SDMAX] = np.deg2rad(g.sd_max_deg)
     sc[SC_THSD] = g.theta_sd_max
     sc[SC_F0] = np.deg2rad(g.f0_deg) ** 2
+    sc[SC_KENG] = g.k_engage
     sc[SC_QD0] = g.qd0**2
     sc[SC_RR0] = np.deg2rad(g.r0_deg) ** 2
     N = 4 * n + 1
@@ -557,7 +559,7 @@ def hybrid_step(params, state, inp, k, h, out):
         dtb = S.blk[0] * h
         if not _ekf_block(P_, S, inp.p_m, inp.wm):
             return 3
-        kp = P_.sc[SC_KP]
+        kp = P_.sc[SC_KENG]
         for j in range(n):
             # the slow fault is applied only while significant (beyond kp posterior sd,
             # released below kp - 1), engaged and released gradually (engage_tau): a
@@ -566,7 +568,7 @@ def hybrid_step(params, state, inp, k, h, out):
             sd = np.sqrt(max(S.P[fs_off + j, fs_off + j], 0.0))
             if abs(fsj) > kp * sd and sd < P_.sc[SC_SDMAX]:
                 S.wt[j] = 1.0
-            elif abs(fsj) < (kp - 1.0) * sd or sd > 1.5 * P_.sc[SC_SDMAX]:
+            elif abs(fsj) < 0.5 * kp * sd or sd > 1.5 * P_.sc[SC_SDMAX]:
                 S.wt[j] = 0.0
             dw = dtb / P_.sc[SC_ENG]
             S.w[j] += min(max(S.wt[j] - S.w[j], -dw), dw)
