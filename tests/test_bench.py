@@ -182,3 +182,21 @@ def test_bench_cli_writes_scoreboard_and_heatmap(tmp_path):
     r2 = CliRunner().invoke(app, ["bench", "faults", "--machine", "nope", "--out",
                                   str(tmp_path / "c")])
     assert r2.exit_code == 2 and "--machine" in r2.output
+
+
+def test_bench_spec_fixes_nuisance_axes_and_selects_classes():
+    full = catalogue("case1", runs=3, seed=2, t_end=4.0)
+    spec = bench_spec("case1", runs=3, seed=2, t_end=4.0, estimators=["hybrid"],
+                      overrides={"noise.encoder_deg": 0.05, "model_mismatch.mass_scale": 1.0},
+                      classes=["enc_step", "fault_free"])
+    assert {p["meta.class"] for p in spec.points} == {"enc_step", "fault_free"}
+    assert len(spec.points) == 6
+    assert all(p["noise.encoder_deg"] == 0.05 and p["model_mismatch.mass_scale"] == 1.0
+               for p in spec.points)
+    # the draws of a selected class are those of the full catalogue
+    steps = [p for p in full if p["meta.class"] == "enc_step"]
+    assert [p["faults"] for p in spec.points if p["meta.class"] == "enc_step"] == \
+        [p["faults"] for p in steps]
+    assert set(spec.set["variants"]) == {"hybrid"}
+    with pytest.raises(ValueError, match="force_step"):
+        bench_spec("case1", runs=1, classes=["force_step"])
