@@ -101,7 +101,7 @@ class HybridParams(NamedTuple):
 
 # indices into HybridParams.sc
 SC_THR, SC_NCONF, SC_D, SC_R0, SC_LAMV, SC_RATIO2, SC_STUCK, SC_FTHR, SC_FD, SC_SIG2, \
-    SC_KSIG, SC_LAMC, SC_CTHR, SC_BR, SC_BF, SC_KP, SC_JDEC, SC_JMAX, SC_ENG, SC_SDMAX, SC_THSD, SC_F0, SC_QD0, SC_RR0, SC_KENG = range(25)
+    SC_KSIG, SC_LAMC, SC_CTHR, SC_BR, SC_BF, SC_KP, SC_JDEC, SC_JMAX, SC_ENG, SC_SDMAX, SC_THSD, SC_F0, SC_QD0, SC_RR0, SC_KENG, SC_TH0 = range(26)
 
 
 class HybridState(NamedTuple):
@@ -158,7 +158,7 @@ def make_hybrid(g: HybridGains, n: int, h: float, sigma_enc: float, sigma_force:
     Po, Go = zoh(Ao, Bo, h)
     D = max(1, int(round(g.block_s / h)))
     sig = max(sigma_enc, 1e-6)
-    sc = np.zeros(25)
+    sc = np.zeros(26)
     sc[SC_THR] = max(g.k_sigma * sigma_enc, np.deg2rad(g.r_min_deg))
     sc[SC_NCONF] = g.n_confirm
     sc[SC_D] = D
@@ -183,6 +183,7 @@ def make_hybrid(g: HybridGains, n: int, h: float, sigma_enc: float, sigma_force:
     sc[SC_THSD] = g.theta_sd_max
     sc[SC_F0] = np.deg2rad(g.f0_deg) ** 2
     sc[SC_KENG] = g.k_engage
+    sc[SC_TH0] = g.theta0**2
     sc[SC_QD0] = g.qd0**2
     sc[SC_RR0] = np.deg2rad(g.r0_deg) ** 2
     N = 4 * n + 1
@@ -269,15 +270,21 @@ def _ekf_block(P_, S, p_m, wm):
             S.sleep[0] = 1.0
             return True
     if S.sleep[0] != 0.0:
-        # waking up: the angle, velocity and fault states start again from their prior
-        # (theta, identified in free motion, is kept)
+        # waking up: the whole slow channel restarts from its prior, as at t = 0 (the
+        # contact phase invalidated its linearisation; measured: keeping theta and the
+        # fault states made it settle on phantom faults after contact in case 2)
         S.sleep[0] = 0.0
         f0 = P_.sc[SC_F0]
+        for r in range(N):
+            for m in range(N):
+                S.P[r, m] = 0.0
+        S.P[N - 1, N - 1] = P_.sc[SC_TH0]
+        x[N - 1] = 0.0
         for i in range(n):
-            for jj in (i, n + i, 2 * n + i, 3 * n + i):
-                for m in range(N):
-                    S.P[jj, m] = 0.0
-                    S.P[m, jj] = 0.0
+            x[i] = S.zj[i, 0]
+            x[n + i] = S.zj[i, 1]
+            x[2 * n + i] = S.fsu[i]
+            S.wt[i] = 0.0
         for i in range(n):
             S.P[i, i] = f0 + P_.sc[SC_R0]
             S.P[2 * n + i, 2 * n + i] = f0
