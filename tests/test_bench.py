@@ -162,7 +162,7 @@ def test_catalogue_is_deterministic_and_covers_every_class(machine):
         assert 0.9 <= p["model_mismatch.mass_scale"] <= 1.1
     pts = expand(bench_spec(machine, runs=2, seed=5, t_end=4.0))  # every point validates
     assert len(pts) == len(a)
-    assert all(set(pt.scenario.variants) == {"paper_eso", "jump_hold", "gravity_ekf"}
+    assert all(set(pt.scenario.variants) == {"paper_eso", "jump_hold", "gravity_ekf", "hybrid"}
                for pt in pts)
 
 
@@ -173,8 +173,8 @@ def test_bench_cli_writes_scoreboard_and_heatmap(tmp_path):
                                  "--out", str(out)])
     assert r.exit_code == 0, r.output
     board = pd.read_csv(out / "scoreboard.csv")
-    assert len(board) == 3 * len(CLASSES["case1"])
-    assert set(board["estimator"]) == {"paper_eso", "jump_hold", "gravity_ekf"}
+    assert len(board) == 4 * len(CLASSES["case1"])
+    assert set(board["estimator"]) == {"paper_eso", "jump_hold", "gravity_ekf", "hybrid"}
     ff = board[board["class"] == "fault_free"]
     assert ff["missed_rate"].isna().all()
     assert (out / "heatmap.png").stat().st_size > 1000
@@ -213,3 +213,21 @@ def test_bench_estimator_option_picks_variants_and_marks_the_oracle(tmp_path):
         r2 = CliRunner().invoke(app, ["bench", "faults", "--machine", "case1", "--out",
                                       str(tmp_path / "c"), *bad])
         assert r2.exit_code == 2 and "--estimator" in r2.output, r2.output
+
+
+def test_bench_spec_fixes_nuisance_axes_and_selects_classes():
+    full = catalogue("case1", runs=3, seed=2, t_end=4.0)
+    spec = bench_spec("case1", runs=3, seed=2, t_end=4.0, estimators=["hybrid"],
+                      overrides={"noise.encoder_deg": 0.05, "model_mismatch.mass_scale": 1.0},
+                      classes=["enc_step", "fault_free"])
+    assert {p["meta.class"] for p in spec.points} == {"enc_step", "fault_free"}
+    assert len(spec.points) == 6
+    assert all(p["noise.encoder_deg"] == 0.05 and p["model_mismatch.mass_scale"] == 1.0
+               for p in spec.points)
+    # the draws of a selected class are those of the full catalogue
+    steps = [p for p in full if p["meta.class"] == "enc_step"]
+    assert [p["faults"] for p in spec.points if p["meta.class"] == "enc_step"] == \
+        [p["faults"] for p in steps]
+    assert set(spec.set["variants"]) == {"hybrid"}
+    with pytest.raises(ValueError, match="force_step"):
+        bench_spec("case1", runs=1, classes=["force_step"])

@@ -52,10 +52,12 @@ ESTIMATOR_VARIANTS: dict[str, dict[str, str]] = {
     "paper_eso_oracle": {"label": "paper ESO (13), model at the true state [oracle]",
                          "estimator": "paper_eso", "feedback": "estimated",
                          "model_state": "true"},
+    "hybrid": {"label": "hydroftc hybrid estimator (jump-hold + identifying EKF)",
+               "estimator": "hybrid", "feedback": "estimated"},
 }
 
 #: What ``bench faults`` runs without ``--estimator``: the bundled estimators, no oracle.
-DEFAULT_ESTIMATORS: tuple[str, ...] = ("paper_eso", "jump_hold", "gravity_ekf")
+DEFAULT_ESTIMATORS: tuple[str, ...] = ("paper_eso", "jump_hold", "gravity_ekf", "hybrid")
 
 
 def accepted_estimators() -> tuple[str, ...]:
@@ -213,14 +215,25 @@ def catalogue(machine: str = "case1", runs: int = 20, seed: int = 0,
 
 
 def bench_spec(machine: str = "case1", runs: int = 20, seed: int = 0,
-               t_end: float | None = None, estimators=None) -> SweepSpec:
-    """The catalogue as a sweep spec (list mode; the estimators as variants,
-    `resolve_estimators`)."""
+               t_end: float | None = None, estimators=None,
+               overrides: dict[str, Any] | None = None,
+               classes: list[str] | None = None) -> SweepSpec:
+    """The catalogue as a sweep spec (list mode; the estimators as variants:
+    `resolve_estimators`). overrides: dot paths set in every point after the draws (e.g.
+    ``{"noise.encoder_deg": 0.05, "model_mismatch.mass_scale": 1.0}`` fixes a nuisance
+    axis); classes: only these classes of the machine (their draws are unchanged)."""
     fixed: dict[str, Any] = {"variants": resolve_estimators(estimators)}
     if t_end is not None:
         fixed["time.t_end"] = float(t_end)
-    return SweepSpec(base=machine, mode="list", set=fixed,
-                     points=catalogue(machine, runs, seed, t_end),
+    points = catalogue(machine, runs, seed, t_end)
+    if classes is not None:
+        unknown = sorted(set(classes) - set(CLASSES[machine]))
+        if unknown:
+            raise ValueError(f"classes: {unknown} not in {machine}'s {CLASSES[machine]}")
+        points = [p for p in points if p["meta.class"] in classes]
+    for p in points:
+        p.update(overrides or {})
+    return SweepSpec(base=machine, mode="list", set=fixed, points=points,
                      group_by=["meta.class"])
 
 
@@ -437,13 +450,14 @@ def bench_faults(out: str | Path, *, machine: str = "case1", runs: int = 20, see
                  workers: int | None = None, pool: str = "threads",
                  dask: str | None = None, log: Callable[[str], None] | None = None,
                  progress: Callable[[int, int, float | None], None] | None = None,
-                 ) -> BenchResult:
+                 overrides: dict[str, Any] | None = None,
+                 classes: list[str] | None = None) -> BenchResult:
     """Run the catalogue (resumable) and write ``scores.parquet``, ``scoreboard.csv``,
     ``scoreboard.md`` and ``heatmap.png`` into `out` next to the sweep's files.
 
     `estimators`: names (`resolve_estimators`; default `DEFAULT_ESTIMATORS`)."""
     out = Path(out)
-    spec = bench_spec(machine, runs, seed, t_end, estimators)
+    spec = bench_spec(machine, runs, seed, t_end, estimators, overrides, classes)
     res = sweep(spec, out, workers=workers, pool=pool, dask=dask, log=log,
                 progress=progress)
     table = res.table

@@ -476,23 +476,39 @@ def bench_faults_cmd(
         estimator: list[str] = typer.Option(
             None, "--estimator",
             help="estimator variant to run (repeatable; default: paper_eso, jump_hold, "
-                 "gravity_ekf): a benchmark variant (paper_eso_oracle: the paper's ESO at "
-                 "the true state, an oracle) or any estimator a scenario accepts"),
+                 "gravity_ekf, hybrid): a benchmark variant (paper_eso_oracle: the paper's "
+                 "ESO at the true state, an oracle) or any registered estimator"),
         workers: int = typer.Option(None, "--workers",
                                     help="local executor size (threads; see sweep --pool)"),
         pool: str = typer.Option("threads", "--pool", help="local executor: threads or "
                                                             "processes"),
-        dask: str = typer.Option(None, "--dask", help="scheduler address or 'local'")):
+        dask: str = typer.Option(None, "--dask", help="scheduler address or 'local'"),
+        set_: list[str] = typer.Option(None, "--set",
+                                       help="KEY=VALUE dot path set in every run after the "
+                                            "draws, e.g. noise.encoder_deg=0.05 (repeat)"),
+        classes: list[str] = typer.Option(None, "--class",
+                                          help="only this fault class (repeat)")):
     """The sensor-fault catalogue on a bundled machine and its scoreboard (estimator x class)."""
     from .bench import bench_faults
     from .sweeps import SweepSpecError
 
     if runs < 1:
         _fail("--runs: must be >= 1")
+    overrides = {}
+    for item in set_ or []:
+        key, sep, val = item.partition("=")
+        if not sep or not key:
+            _fail(f"--set: {item!r} is not KEY=VALUE")
+        try:
+            overrides[key] = json.loads(val)
+        except json.JSONDecodeError:
+            overrides[key] = val
     try:
         res = bench_faults(out, machine=machine, runs=runs, seed=seed, t_end=t_end,
                            estimators=estimator or None, workers=workers, pool=pool,
-                           dask=dask, log=lambda m: typer.echo(m, err=True))
+                           dask=dask, log=lambda m: typer.echo(m, err=True),
+                           overrides=overrides or None,
+                           classes=list(classes) if classes else None)
     except (SweepSpecError, ScenarioError, ValueError) as err:
         _fail(str(err))
     typer.echo(res.markdown)
