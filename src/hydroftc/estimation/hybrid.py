@@ -8,33 +8,35 @@ Per control sample (period h), n joints:
 
 1. **Abrupt channel** (the jump-hold observer of `detector.py`, inlined here so that its
    gate can follow the noise monitor): a third-order ESO ``(q_hat, qd_hat, d_hat)`` on the
-   corrected reading ``y_c = y - f_a - f_s`` with the nominal-model acceleration at
-   ``(y_c, qd_hat)`` as known input; innovations beyond the gate ``thr_j`` for
-   ``n_confirm`` samples in a row are declared a jump and added to ``f_a``.
+   corrected reading ``y_c = y - f_a - f_s_applied``, with the nominal-model acceleration
+   at ``(y - f_a, qd_hat)`` as known input (``d_hat`` absorbs the slow part); innovations
+   beyond the gate ``max(k_sigma sigma_enc, r_min)`` for ``n_confirm`` samples in a row
+   are a jump, added to ``f_a``.
 2. **Slow channel**: an extended Kalman filter, run every ``D`` samples (block period
    ``H = D h``, about 0.1 ms) on the block mean of ``y - f_a``, with the state
    ``[q, qd, f_s, r_s, theta]``: the fault as a first-order polynomial (offset ``f_s``,
-   rate ``r_s``, both random walks: an augmented-state observer with a fault model of
-   order 1, i.e. a proportional double-integral observer of the fault) and ``theta =
-   1/s - 1``, the online-identified inverse mass scale of the arm, entering the dynamics as
-   ``qd' = a(q, qd) + theta M^-1 (tau - D qd)`` (the plant with every link mass and inertia
-   times s, driven by the measured torque ``tau``). The fault is observable through the
-   model (gravity, inertia, contact): ``da/dq`` nonsingular; theta is separable from the
-   fault once the arm moves (its regressor ``M^-1 tau`` changes with the acceleration,
-   the fault's ``da/dq f`` does not).
-3. **Noise and stuck-at monitor** per encoder: an exponentially weighted variance of the
-   ESO innovation (window ``noise_tau``); above ``noise_ratio^2`` times the assumed
-   variance the channel is flagged noisy, the gate follows ``k_sigma`` times the measured
-   standard deviation, the EKF's R uses the measured variance, and the fault estimate is
-   the innovation ``y - f_s - q_hat`` (the noise realisation). A reading that repeats
-   exactly for ``stuck_samples`` samples while noise is assumed (sd > 0) is flagged stuck:
-   the EKF then skips that encoder and the ESO predicts it from the model.
+   rate ``r_s``, random walks: an augmented-state observer with a fault model of order 1)
+   and ``theta = 1/s - 1``, the online-identified inverse mass scale of the arm, in
+   ``qd' = a(q, qd) + theta M^-1 (tau - D qd)`` (every link mass and inertia times s,
+   driven by the measured torque). Observable where ``da/dq`` is nonsingular (gravity,
+   inertia); theta is separable from the fault once the arm accelerates. A change test
+   (windowed normalised innovations) opens the fault-rate covariance when a ramp starts.
+   The slow fault is *applied* (to the angle estimate and the output) only while
+   significant and identified (``|f_s| > k_engage sd``, ``sd < sd_max``; engaged over
+   ``engage_tau``); theta enters the abrupt channel only once its sd is below
+   ``theta_sd_max``. In contact (model wall force nonzero) the channel sleeps, its angle
+   and velocity following the ESO, and restarts from its prior afterwards.
+3. **Noise, erratic and stuck-at monitors** per encoder: an innovation variance above
+   ``noise_ratio^2`` times the assumed one (noisy), more than ``erratic_jumps`` jumps per
+   ``erratic_tau`` (erratic), an exactly repeated reading for ``stuck_samples`` samples
+   while noise is assumed (stuck). Such a channel's gate follows its measured noise, its
+   fault estimate is the innovation ``y - q_hat``, its EKF states follow the ESO and
+   every fault state and theta are held (Schmidt update, Joseph form).
 4. **Force sensor**: the force part of the paper's (38), with the wall model at this
    estimator's angle estimate (as the jump-hold variants do).
 
-Fault estimate ``f = f_a + f_s`` (noisy or stuck channel: ``y - q_hat``), angle estimate
-``q_hat`` of the ESO. Flags: ``|f| > thr`` (hysteresis: down below ``thr / 2``), or
-noisy, or stuck; force: ``max |f2| > force_thr``.
+Flags: ``|f_a| > gate``, or the applied slow fault beyond ``max(gate, k_post sd)``, or
+noisy / erratic / stuck (hysteresis: down below half); force: ``max |f2| > force_thr``.
 """
 
 from __future__ import annotations
