@@ -253,7 +253,6 @@ def _ekf_block(P_, S, p_m, wm):
     with the block mean of ``y - f_a`` (joints that were gated, stuck: skipped)."""
     n = S.fa.shape[0]
     N = 4 * n + 1
-    D = int(P_.sc[SC_D])
     nb = S.blk[0]
     if nb <= 0:
         return True
