@@ -29,7 +29,9 @@ def _same(a: xr.Dataset, b: xr.Dataset) -> None:
         np.testing.assert_array_equal(a[v].values, b[v].values)
 
 
-@pytest.mark.parametrize("method", ["threads", "prange"])
+# prange (kept for comparison; the sweep uses threads) compiles run_batch for the parallel
+# target, about 40 s cold on two cores: the slow tier (pytest -m slow)
+@pytest.mark.parametrize("method", ["threads", pytest.param("prange", marks=pytest.mark.slow)])
 def test_batch_equals_one_at_a_time(method):
     pts = _points()
     ref = [simulate(sc) for sc in pts]
@@ -41,7 +43,9 @@ def test_batch_equals_one_at_a_time(method):
     assert not np.array_equal(ref[0].q_measured.values, ref[1].q_measured.values)
 
 
-@pytest.mark.parametrize("method", ["threads", "prange"])
+# prange (kept for comparison; the sweep uses threads) compiles run_batch for the parallel
+# target, about 40 s cold on two cores: the slow tier (pytest -m slow)
+@pytest.mark.parametrize("method", ["threads", pytest.param("prange", marks=pytest.mark.slow)])
 def test_iter_batch_reports_a_failing_point_and_goes_on(method, monkeypatch):
     from hydroftc.engine import runner
 

@@ -188,6 +188,7 @@ def test_the_example_runs_through_the_fault_benchmark(tmp_path, plugin_runs):
     assert "alpha_beta" in board and "jump_hold" in board
 
 
+@pytest.mark.slow  # compiles a second whole kernel (generic physics), ~100 s cold
 def test_the_generic_kernel_runs_a_plugin_like_the_generated_one():
     """kernel = "generic" (no code generation): the kernel's text with the dispatch block
     of the set, over the generic engine physics; equal to the generated kernel to 1e-12."""
