@@ -177,6 +177,7 @@ def test_bench_takes_registered_estimator_names():
         k: ESTIMATOR_VARIANTS[k] for k in DEFAULT_ESTIMATORS}
 
 
+@pytest.mark.slow  # its own plug-in kernel set (alpha_beta + jump_hold): a whole compile
 def test_the_example_runs_through_the_fault_benchmark(tmp_path, plugin_runs):
     """examples/bench_my_estimator.py with tiny settings (1 run per class, 0.4 s, in
     process): the plug-in is scored next to jump_hold."""

@@ -12,6 +12,8 @@ from hydroftc.engine.runner import _fault_table, build_setup
 from hydroftc.scenario import ScenarioError, check, parse_scenario
 
 
+@pytest.mark.slow  # a whole 6-DOF kernel compile (~100 s cold on two cores); the 6-DOF
+# physics is checked in the default tier by tests/test_engine.py
 def test_six_dof_through_the_cli(tmp_path):
     """The 6-DOF arm (n = 6) runs 0.2 s through `hydroftc run`: every variant ok, and the
     real angles stay within 0.05 deg of the desired ones (no fault yet: it starts at 2 s)."""
