@@ -135,6 +135,7 @@ def excavator_contact_short():
     return simulate(sc, t_end=0.5)
 
 
+@pytest.mark.slow  # the cylinder machine in contact: a kernel of its own (~90 s cold)
 def test_excavator_contact_force_fault(excavator_contact_short):
     """In contact: the variants agree until the fault; then the force channel of (38)
     estimates the -50 N fault within 0.5 N from 0.3 s, and without FTC the machine presses
@@ -153,7 +154,8 @@ def test_excavator_contact_force_fault(excavator_contact_short):
     assert float(late.mean()) > 25.0
 
 
-@pytest.mark.parametrize("name", ["excavator_free", "excavator_contact"])
+@pytest.mark.parametrize("name", ["excavator_free",
+                                  pytest.param("excavator_contact", marks=pytest.mark.slow)])
 def test_cylinder_case_studies_through_the_cli(tmp_path, name):
     """The bundled cylinder case studies run through `hydroftc run` (0.1 s, every
     variant): exit 0, status ok for each variant, the machine's joint names in results.nc
