@@ -96,6 +96,7 @@ def test_registered_and_benchmarked():
     assert ESTIMATOR_VARIANTS["hybrid"]["estimator"] == "hybrid"
 
 
+@pytest.mark.slow  # the hybrid kernel (a plug-in set of its own): a whole cold compile
 def test_offline_replay_gives_the_closed_loop_estimates(step_run):
     sc, ds = step_run
     d = ds.isel(variant=0)
@@ -105,6 +106,7 @@ def test_offline_replay_gives_the_closed_loop_estimates(step_run):
     np.testing.assert_array_equal(r["flag"], d.fault_detected.values)
 
 
+@pytest.mark.slow  # the hybrid kernel (a plug-in set of its own): a whole cold compile
 def test_step_detected_within_20_ms_and_estimated(step_run):
     _, ds = step_run
     d = ds.isel(variant=0)
@@ -121,6 +123,7 @@ def test_step_detected_within_20_ms_and_estimated(step_run):
     assert not (d.fault_detected.values[:, 1] > 0.5).any()  # isolated: joint 3 never flagged
 
 
+@pytest.mark.slow  # the hybrid kernel (a plug-in set of its own): a whole cold compile
 def test_fault_free_no_false_alarm():
     ds = simulate(_scenario([], 1.0, **{"time.save_every": 10}))
     d = ds.isel(variant=0)
@@ -128,6 +131,7 @@ def test_fault_free_no_false_alarm():
     assert np.abs(np.rad2deg(d.fault_encoder_est.values)).max() < 0.3
 
 
+@pytest.mark.slow  # the hybrid kernel (a plug-in set of its own): a whole cold compile
 def test_extra_noise_is_flagged_and_the_loop_stays_on_track():
     ds = simulate(_scenario([{"sensor": "encoder", "channel": 1, "kind": "noise",
                               "onset_s": 0.3, "magnitude": 0.5}], 0.8,
@@ -148,6 +152,7 @@ def drift_run():
     return sc, simulate(sc)
 
 
+@pytest.mark.slow  # the hybrid kernel (a plug-in set of its own): a whole cold compile
 def test_slow_drift_is_detected_and_tracked_with_masses_10_percent_off(drift_run):
     """A 2 deg/s drift from 1.5 s (masses +10 %): flagged within 1 s of exceeding three
     times the gate (0.9 deg at 1.95 s), tracked within 0.5 deg at the end; joint 2 silent."""
@@ -164,6 +169,7 @@ def test_slow_drift_is_detected_and_tracked_with_masses_10_percent_off(drift_run
     assert not (d.fault_detected.values[:, 0] > 0.5).any()
 
 
+@pytest.mark.slow  # the hybrid kernel (a plug-in set of its own): a whole cold compile
 def test_mass_scale_is_identified_online(drift_run):
     sc, ds = drift_run
     r = replay(sc, ds)

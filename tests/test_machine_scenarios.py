@@ -44,6 +44,7 @@ def excavator_short():
     return simulate(sc, t_end=0.5, variant=None)
 
 
+@pytest.mark.slow  # the cylinder machine: a kernel of its own (~90 s cold)
 def test_excavator_no_ftc_tracks_the_faulty_reading(excavator_short):
     """Without FTC the boom follows its faulty encoder: 0.3-0.4 s after the 3 deg step the
     real boom angle is off the desired by the fault (3 +- 0.3 deg); the others stay put."""
@@ -53,6 +54,7 @@ def test_excavator_no_ftc_tracks_the_faulty_reading(excavator_short):
     assert float(np.abs(e.sel(joint="bucket")).max()) < 0.5
 
 
+@pytest.mark.slow  # the cylinder machine: a kernel of its own (~90 s cold)
 def test_excavator_ftc_best_keeps_the_real_angle(excavator_short):
     """With hydroftc's jump-hold observer the real boom angle stays within 0.05 deg of the
     desired through the fault, and the fault estimate is the fault within 0.05 deg."""
@@ -154,8 +156,8 @@ def test_excavator_contact_force_fault(excavator_contact_short):
     assert float(late.mean()) > 25.0
 
 
-@pytest.mark.parametrize("name", ["excavator_free",
-                                  pytest.param("excavator_contact", marks=pytest.mark.slow)])
+@pytest.mark.slow  # a kernel per cylinder machine (~90 s cold each)
+@pytest.mark.parametrize("name", ["excavator_free", "excavator_contact"])
 def test_cylinder_case_studies_through_the_cli(tmp_path, name):
     """The bundled cylinder case studies run through `hydroftc run` (0.1 s, every
     variant): exit 0, status ok for each variant, the machine's joint names in results.nc
