@@ -1,3 +1,10 @@
+import os
+
+# The suite compiles many kernels and runs each briefly: LLVM -O1 for them (about 20 % less
+# compile, bit-identical results; hydroftc._jit.kernel_compile). Set before hydroftc is
+# imported; an explicit HYDROFTC_KERNEL_OPT wins.
+os.environ.setdefault("HYDROFTC_KERNEL_OPT", "1")
+
 import numpy as np
 import pytest
 

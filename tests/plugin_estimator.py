@@ -6,7 +6,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from hydroftc.engine.kernel import _model_force
+from hydroftc.engine.kernel import model_wall_force
 from hydroftc.estimation import EstimatorSpec, jit, register_estimator
 
 
@@ -24,7 +24,7 @@ def copy_passthrough_step(P, S, inp, k, h, out):
     """What the bundled passthrough does, written as a plug-in."""
     n = inp.y.shape[0]
     if k == 0:
-        _model_force(inp.p_m, inp.wm, inp.y, S.f_model)
+        model_wall_force(inp.p_m, inp.wm, inp.y, S.f_model)
     for j in range(n):
         out.q[j] = inp.y[j]
         out.qd[j] = inp.qd_lev[j]

@@ -514,3 +514,25 @@ def test_rk4_step_projects_pressures_onto_the_limits(rng):
             assert np.all(pr >= hyd[:, H_PMIN]) and np.all(pr <= hyd[:, H_PMAX])
             projected += int(np.sum((pr == hyd[:, H_PMIN]) | (pr == hyd[:, H_PMAX])))
     assert projected > 0  # the projection was exercised
+
+
+def test_a_kernel_stage_called_from_python_raises_instead_of_crashing():
+    """The stages have no CPython wrapper (hydroftc._jit.jit_stage): a call from Python
+    must be a clear TypeError (without the guard numba would jump into it and crash)."""
+    from hydroftc.engine import kernel
+
+    with pytest.raises(TypeError, match="compiled stage"):
+        kernel._levant(np.zeros((2, 3)), np.zeros(2), 1e-5, np.zeros(3), np.zeros(2))
+
+
+def test_kernel_compile_sets_the_opt_level_and_restores_it(monkeypatch):
+    from numba.core import config
+
+    from hydroftc import _jit
+
+    before = int(config.OPT)
+    level = 0 if before != 0 else 1
+    monkeypatch.setattr(_jit, "KERNEL_OPT", level)
+    with _jit.kernel_compile():
+        assert int(config.OPT) == level
+    assert int(config.OPT) == before

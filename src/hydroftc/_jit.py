@@ -4,19 +4,81 @@
 division in the inner loop; a division by zero shows up as a non-finite state, which the
 kernel reports); ``cache=True`` keeps later starts fast.
 
-``jit`` inlines at numba-IR level (``inline="always"``): the building blocks take named
-tuples of arrays (parameters, work buffers), and a real call would incref and decref every
-array in them (measured: an RNEA pass costs 0.46 us as a call, 0.16 us inlined). Only the
-closed-loop kernel and the benchmark loops are real calls (``jit_entry``).
+``jit`` functions can be called from Python and from compiled code. ``jit_stage`` is for
+the kernel's stages (`hydroftc.engine.kernel`), which only compiled code calls: numba then
+builds no CPython wrapper for them, which is most of the cold compile of a function that
+takes named tuples of arrays (it would unbox and box every array). Measured on the cold
+case-1 compile: 56 s (stages inlined) -> 45 s (real calls) -> 32-38 s (real calls without
+wrappers). Calling a stage from Python raises a TypeError (without the guard it would crash
+the interpreter). Not used for the physics and the estimators' internals: measured, that
+made the compile slower (38 -> 45-50 s), as LLVM then inlines every function that has a
+single caller left and optimises much larger functions.
+
+``kernel_compile()`` is the context the runner compiles a kernel in: LLVM's module passes at
+the level ``HYDROFTC_KERNEL_OPT`` (0-3; default 3, numba's ``NUMBA_OPT`` default; machine
+code generation keeps numba's level). -O1 compiles the case-1 kernel in about 20 % less
+time (52 -> 42-48 s CPU, two alternated pairs on a loaded machine) and runs it about 5 %
+slower (2.25-2.31 vs 2.13-2.19 us/step), with bit-identical outputs (no fast-math: LLVM
+may not reassociate); the test suite, which compiles many kernels and runs them briefly,
+uses -O1 (tests/conftest.py).
 
 ``jit_parallel`` (``parallel=True``) is for the batched entry point only
 (`hydroftc.engine.kernel.run_batch`: ``prange`` over independent runs); it is compiled
 only when called, so a single run never pays for it.
 """
 
+import os
+import threading
+from contextlib import contextmanager
+
 import numba as nb
+from numba.core import config
+from numba.core.registry import CPUDispatcher
 
 jit = nb.njit(cache=True, nogil=True, error_model="numpy")
 jit_inline = nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 jit_entry = jit
 jit_parallel = nb.njit(cache=True, nogil=True, error_model="numpy", parallel=True)
+
+
+class StageDispatcher(CPUDispatcher):
+    """A dispatcher without a CPython wrapper (``jit_stage``): compiled callers only."""
+
+    def __call__(self, *args, **kwargs):
+        raise TypeError(f"{self.py_func.__module__}.{self.py_func.__qualname__} is a "
+                        "compiled stage: only compiled code can call it")
+
+
+_STAGE_OPTIONS = {"nopython": True, "nogil": True, "error_model": "numpy",
+                  "no_cpython_wrapper": True, "no_cfunc_wrapper": True}
+
+
+def jit_stage(fn):
+    """``jit`` without the CPython wrapper (module docstring); with ``NUMBA_DISABLE_JIT``
+    the plain Python function, as numba's own decorators do."""
+    if config.DISABLE_JIT:
+        return fn
+    disp = StageDispatcher(py_func=fn, locals={}, targetoptions=dict(_STAGE_OPTIONS))
+    disp.enable_caching()
+    return disp
+
+
+KERNEL_OPT = int(os.environ.get("HYDROFTC_KERNEL_OPT", "3"))
+_opt_lock = threading.Lock()
+
+
+@contextmanager
+def kernel_compile():
+    """Compile (or load from the cache) in here: numba's ``config.OPT`` is ``KERNEL_OPT``
+    for the compiles that start inside (module docstring). One thread at a time: numba
+    compiles one function at a time anyway."""
+    if KERNEL_OPT == int(config.OPT):
+        yield
+        return
+    with _opt_lock:
+        old = config.OPT
+        config.OPT = type(old)(KERNEL_OPT)
+        try:
+            yield
+        finally:
+            config.OPT = old

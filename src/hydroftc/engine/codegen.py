@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._jit import KERNEL_OPT
 from . import physics
 from .layout import P_N, P_NLINK, W_SIZE, WORK_BLOCKS, structure_entries, structure_key
 
@@ -686,6 +687,8 @@ def generated_kernel(p: np.ndarray, p_m: np.ndarray | None = None,
     if p_m is not None and structure_key(p_m) != structure_key(p):
         return kernel_module(p, p_m, est, generated=False)
     salt = "" if est == kernel.ESTIMATOR_SET else _estimators_hash(est)
+    if KERNEL_OPT != 3:  # its own module file, so numba's cache of it is its own too
+        salt += f"opt{KERNEL_OPT}"
     key = hashlib.sha256((repr(structure_key(p)) + _physics_hash() + _package_hash()
                           + "kernel" + salt).encode()).hexdigest()[:20]
     return _load_kernel(f"hydroftc_kernel_{key}", lambda: kernel_source(p, est), p)

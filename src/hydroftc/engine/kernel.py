@@ -60,7 +60,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import prange
 
-from hydroftc._jit import jit, jit_inline, jit_parallel
+from hydroftc._jit import jit, jit_parallel, jit_stage
 from hydroftc._linalg import cholesky_apply, cholesky_factor
 from hydroftc.control.fbsmc import nb_sign
 from hydroftc.control.ik import nb_dls_solve
@@ -203,13 +203,13 @@ class KernelBuffers(NamedTuple):
     sense: SenseBuffers  # x, wp, fault_state, pm, fp (shared arrays)
 
 
-@jit
+@jit_stage
 def _hyd(p, j, col):
     """Actuator-table entry ``col`` (`hydroftc.model.hydraulics.H_*`) of joint j in ``p``."""
     return p[int(p[P_HYD]) + j * N_H + col]
 
 
-@jit
+@jit_stage
 def _plant_outputs(inp, buf, x):
     """End-effector position X (3,) m and contact force F (3,) N of the plant state x (views
     into the plant work; also leaves V and J there)."""
@@ -220,7 +220,7 @@ def _plant_outputs(inp, buf, x):
     return wp[ox:ox + 3], wp[oF:oF + 3]
 
 
-@jit
+@jit_stage
 def _references(traj, counts, mode, t, sig, ax):
     """Trajectory at t: joint mode x1d, x2d, x2d' (rows of sig); task mode X_d, its two
     derivatives and F_d (rows of ax). Returns whether a desired force is on."""
@@ -237,7 +237,7 @@ def _references(traj, counts, mode, t, sig, ax):
     return fd_on
 
 
-@jit
+@jit_stage
 def _sense(inp, buf, k, t, h, fd_on, y, fm, f1, f2):
     """Sensors (9) at control sample `k` (time t): the only stage that reads the plant.
 
@@ -276,7 +276,7 @@ def _sense(inp, buf, k, t, h, fd_on, y, fm, f1, f2):
             fm[a] += e
 
 
-@jit
+@jit_stage
 def _oracle_state(x, q, qd):
     """The paper's (13) as written evaluates its model at the TRUE x1, x2: an oracle that
     only a simulation has (``model_state = "true"``; such variants are labelled oracle)."""
@@ -286,7 +286,7 @@ def _oracle_state(x, q, qd):
         qd[j] = x[n + j]
 
 
-@jit
+@jit_stage
 def _actuator_states(p_m, pm, x3m):
     """Measured actuator states ``x3 = A1 P1 - A2 P2`` (10) (n,) N or N m, nominal areas."""
     n = x3m.shape[0]
@@ -294,7 +294,7 @@ def _actuator_states(p_m, pm, x3m):
         x3m[j] = _hyd(p_m, j, H_A1) * pm[j] - _hyd(p_m, j, H_A2) * pm[n + j]
 
 
-@jit
+@jit_stage
 def _start_loop(mode, sig, lev, zl, q_ref, v0):
     """First control sample: the Levant differentiator and the leakage ESO start from the
     first readings and the reference velocity ``v0`` (joint mode; 0 in task mode, written
@@ -311,7 +311,7 @@ def _start_loop(mode, sig, lev, zl, q_ref, v0):
         q_ref[j] = y[j]
 
 
-@jit
+@jit_stage
 def _levant(lev, y, h, line_gains, qd_m):
     """Levant differentiator (Remark 1) of each encoder reading; qd_m (n,) rad/s.
     line_gains: ``-lambda_i L^(1/p)`` per line (`nb_levant_line_gains`, computed once)."""
@@ -320,7 +320,7 @@ def _levant(lev, y, h, line_gains, qd_m):
         qd_m[j] = lev[j, 1]
 
 
-@jit
+@jit_stage
 def _model_accel(p_m, wm, q, qd, x3m, fm, zf2, f_net, out):
     """Nominal-model acceleration ``M^-1 (J_a x3 + J^T (f_m - xf2_hat) - C qd - G - D qd)``
     (n,) rad/s^2 (eqs. (4)-(5)); False when M is not positive definite."""
@@ -330,9 +330,10 @@ def _model_accel(p_m, wm, q, qd, x3m, fm, zf2, f_net, out):
     return wm[int(p_m[W_FLAG])] == 0.0
 
 
-@jit
-def _model_force(p_m, wm, q, out):
-    """Wall force of the nominal environment at fk(q): ``K_e max(0, pen) n`` (3,) N."""
+@jit_stage
+def model_wall_force(p_m, wm, q, out):
+    """Wall force of the nominal environment at fk(q): ``K_e max(0, pen) n`` (3,) N (the
+    model force of (38); plug-in estimators call it too: `hydroftc.estimation.hybrid`)."""
     for k in range(3):
         out[k] = 0.0
     ow = int(p_m[P_WALL])
@@ -357,12 +358,12 @@ def _model_force(p_m, wm, q, out):
 # ---- bundled estimators: the step functions of hydroftc.estimation.bundled --------------
 # (defined here because they evaluate the nominal model with this module's physics, which a
 # generated kernel specialises; parameters and states: the named tuples of bundled.py).
-# Inlined into run_loop (numba IR, `jit_inline`): a call would pay a reference-count pair
-# per array of their params and state each sample (the EKF's: its ArmData and ArmWork); a
-# plug-in's step is a real call.
+# Real calls (`jit_stage`), as a plug-in's step: inlining them into run_loop (numba IR,
+# ``inline="always"``) saved a reference-count pair per array of their params and state
+# each sample, but cost 9 s of cold compile (56 s -> 45 s measured) for no measurable speed.
 
 
-@jit_inline
+@jit_stage
 def _eso_steps(eso, z, zf2, inp, acc, out):
     """The shared part of the paper's ESO and the estimators that use its force part (38):
     one step of (13)/(38) (`nb_eso_step`, with the model force ``out.f_model`` at the
@@ -372,7 +373,7 @@ def _eso_steps(eso, z, zf2, inp, acc, out):
         out.f2[k] = zf2[k]
 
 
-@jit_inline
+@jit_stage
 def _start_eso(z, zf2, inp):
     """The ESO (13)/(38) at the first sample: the reading, the reference velocity, no
     encoder fault, the force fault equal to the force reading (no wall force assumed)."""
@@ -384,7 +385,7 @@ def _start_eso(z, zf2, inp):
         zf2[k] = inp.fm[k]
 
 
-@jit_inline
+@jit_stage
 def paper_eso_step(P, st, inp, k, h, out):
     """The paper's robust ESO (13)/(38) (`hydroftc.estimation.eso`): its model terms at the
     state of ``P.model_state`` (true: the oracle fields; measured: the readings and their
@@ -412,7 +413,7 @@ def paper_eso_step(P, st, inp, k, h, out):
         return ST_MASS
     for j in range(n):
         q_c[j] = z[j, 0]
-    _model_force(inp.p_m, inp.wm, q_c, out.f_model)
+    model_wall_force(inp.p_m, inp.wm, q_c, out.f_model)
     _eso_steps(P.eso, z, zf2, inp, st.acc, out)
     eso_c = P.eso.c
     for j in range(n):
@@ -425,7 +426,7 @@ def paper_eso_step(P, st, inp, k, h, out):
     return ST_OK
 
 
-@jit
+@jit_stage
 def _difference_column(D, j, acc, sign, inv2):
     """Column j of a central difference into D: the + evaluation ``acc`` first (sign > 0),
     then the - one (the column becomes ``(a+ - a-) * inv2``)."""
@@ -433,7 +434,7 @@ def _difference_column(D, j, acc, sign, inv2):
         D[i, j] = acc[i] if sign > 0.0 else (D[i, j] - acc[i]) * inv2
 
 
-@jit
+@jit_stage
 def _ekf_model(ekf, ekf_st, p_m, wm, full):
     """The EKF's model (estimation/ekf.py) on the nominal model: ``a0 = a(x_q, x_qd, u)``
     with ``u = ekf_st.u_prev`` and, if ``full``, the central differences ``da/dq``, ``da/dqd``
@@ -510,7 +511,7 @@ def ekf_step(ekf, ekf_st, p_m, wm, y, tau_meas, tau_ext):
     return nb_ekf_step(ekf, ekf_st, mode, ok, y, tau_meas, tau_ext)
 
 
-@jit_inline
+@jit_stage
 def jump_hold_step(P, st, inp, k, h, out):
     """The project's jump-hold observer (estimation/detector.py) with the force part (38)
     of the paper's ESO at its angle estimate (the ESO's encoder part runs with a zero model
@@ -529,7 +530,7 @@ def jump_hold_step(P, st, inp, k, h, out):
     qd_c = st.qd_c
     for j in range(n):
         q_c[j] = zj[j, 0]
-    _model_force(inp.p_m, inp.wm, q_c, out.f_model)
+    model_wall_force(inp.p_m, inp.wm, q_c, out.f_model)
     _eso_steps(P.eso, st.z, st.zf2, inp, st.zero, out)
     for j in range(n):
         q_c[j] = y[j] - ds.fhat[j]
@@ -547,7 +548,7 @@ def jump_hold_step(P, st, inp, k, h, out):
     return ST_OK
 
 
-@jit_inline
+@jit_stage
 def gravity_ekf_step(P, st, inp, k, h, out):
     """The project's gravity-referenced EKF (estimation/ekf.py; its own parameters and state
     ``P.ekf``, ``st.ekf``), with the joint torques ``J_a x3`` of the pressure sensors and
@@ -565,7 +566,7 @@ def gravity_ekf_step(P, st, inp, k, h, out):
     q_c = st.q_c
     for j in range(n):
         q_c[j] = ekf_x[j]
-    _model_force(inp.p_m, inp.wm, q_c, out.f_model)
+    model_wall_force(inp.p_m, inp.wm, q_c, out.f_model)
     _eso_steps(P.eso, st.z, st.zf2, inp, st.zero, out)
     code = _ekf(P.ekf, st.ekf, inp.p_m, inp.wm, y, inp.x3m, inp.fm, st.zf2,
                 q_c, st.tau_meas, st.tau_ext)
@@ -580,7 +581,7 @@ def gravity_ekf_step(P, st, inp, k, h, out):
     return ST_OK
 
 
-@jit_inline
+@jit_stage
 def _ekf(ekf, ekf_st, p_m, wm, y, x3m, fm, zf2, q_c, tau_meas, tau_ext):
     """One step of the EKF (estimation/ekf.py) with the joint torques ``J_a x3`` of the
     pressure sensors and ``J^T (f_m - xf2_hat)`` at its angle estimate. Returns a `Status`
@@ -608,14 +609,14 @@ def _ekf(ekf, ekf_st, p_m, wm, y, x3m, fm, zf2, q_c, tau_meas, tau_ext):
     return ST_OK
 
 
-@jit_inline
+@jit_stage
 def passthrough_step(P, st, inp, k, h, out):
     """No observer: the estimates are the readings and their Levant derivative, zero
     encoder and force faults. ``out.f_model``: the model wall force at the first reading
     (what the kernel reported before the estimator interface). Returns a `Status` code."""
     n = inp.y.shape[0]
     if k == 0:
-        _model_force(inp.p_m, inp.wm, inp.y, st.f_model)
+        model_wall_force(inp.p_m, inp.wm, inp.y, st.f_model)
     for j in range(n):
         out.q[j] = inp.y[j]
         out.qd[j] = inp.qd_lev[j]
@@ -630,7 +631,7 @@ def passthrough_step(P, st, inp, k, h, out):
 
 
 
-@jit
+@jit_stage
 def _reconfigure(cfg, sig, ax, f2_hat, q_c, qd_c):
     """The switch of Fig. 2: estimated or measured angle, velocity, force to the controller
     (the estimated force: the reading minus the force-fault estimate ``f2_hat``)."""
@@ -642,7 +643,7 @@ def _reconfigure(cfg, sig, ax, f2_hat, q_c, qd_c):
         ax[AX_FC, k] = ax[AX_FM, k] - f2_hat[k] if use_est else ax[AX_FM, k]
 
 
-@jit
+@jit_stage
 def _ik(p_m, wm, X, Xd, Xdd, q, qd, qdd, mu, max_iter, tol, A, L, b, dq, e):
     """Inverse kinematics of the nominal model (`hydroftc.control.ik`): damped Newton
     iterations for q (n,) (in/out, warm start) to reach X (3,) m, then qd = J# Xd and
@@ -682,7 +683,7 @@ def _ik(p_m, wm, X, Xd, Xdd, q, qd, qdd, mu, max_iter, tol, A, L, b, dq, e):
     return res
 
 
-@jit
+@jit_stage
 def _outer_loop(imp, imp_st, p_m, wm, cfg, st, h, sig, ax, mem, scr, scr3, ik_A, ik_L):
     """Task mode: PB-IC (2)-(3) shapes the reference X_ref, IK gives x1d, x2d, x2d' (rows
     of sig). Returns a `Status` code (IK when the target is out of reach)."""
@@ -703,7 +704,7 @@ def _outer_loop(imp, imp_st, p_m, wm, cfg, st, h, sig, ax, mem, scr, scr3, ik_A,
     return ST_OK
 
 
-@jit
+@jit_stage
 def _inner_controller(p_m, wm, fb, cfg, st, h, first, sig, ax, mem, scr, pm, zl, u):
     """FBSMC (27)-(31): sliding surfaces s1, s2, the desired actuator state x3d and the
     valve input u (n,) V; then the leakage ESO's prediction input ``f + g u``."""
@@ -762,14 +763,14 @@ def _inner_controller(p_m, wm, fb, cfg, st, h, first, sig, ax, mem, scr, pm, zl,
         fgu[j] = f_j + valve_x3_rate(p_m, j, q_c[j], u[j], p1, p2)
 
 
-@jit
+@jit_stage
 def _plant_step(p, wp, x, u, dt):
     """One RK4 step of the plant (4)-(7), (1) with the valve input u held (ZOH); ends with
     the pressures projected onto [p_min, p_max] (`hydroftc.engine.physics.rk4_step`)."""
     rk4_step(p, wp, x, u, dt)
 
 
-@jit
+@jit_stage
 def _check_state(p, wp, x, status, t_fail, step, dt):
     """Physical-bounds check after a plant step; sets ``status`` (code, step, state index)
     and ``t_fail`` (1,) s."""
@@ -797,7 +798,7 @@ def _check_state(p, wp, x, status, t_fail, step, dt):
         t_fail[0] = (step + 1) * dt
 
 
-@jit
+@jit_stage
 def _save_row(inp, buf, row, mode):
     """Write output row `row`: the plant state at this step and the controller's signals
     of the last control step (true quantities are recorded here, never fed back)."""
@@ -851,6 +852,15 @@ def _save_row(inp, buf, row, mode):
 
 
 @jit
+def initial_bias(p, w, q):
+    """``kinematics`` at q, then ``bias`` at qd = 0 into w's H block: G(q) for the initial
+    pressures (`hydroftc.engine.runner.build_setup`), with this module's physics (compiled
+    for the loop anyway). Callable from Python, unlike the stages."""
+    kinematics(p, w, q)
+    bias(p, w, np.zeros(q.shape[0]))
+
+
+@jit_stage
 def _fail(status, t_fail, code, step, t):
     """Record a failure of a control-step stage at ``step`` (time t, s)."""
     status[STATUS_CODE] = code

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import xarray as xr
 
+from .._jit import kernel_compile
 from ..control.fbsmc import X3D_DOT_METHODS, FbsmcGains
 from ..control.ik import solve_ik
 from ..control.impedance import ImpedanceGains
@@ -280,8 +281,8 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
     # G(q0) = bias at qd = 0 with the kernel's kinematics and bias (compiled for the loop
     # anyway: no separate compile of SerialArm's named-tuple functions at start-up)
     w = make_work(p_plant)
-    mod.kinematics(p_plant, w, np.ascontiguousarray(q0, dtype=float))
-    mod.bias(p_plant, w, np.zeros(n))
+    with kernel_compile():
+        mod.initial_bias(p_plant, w, np.ascontiguousarray(q0, dtype=float))
     x0 = initial_state(plant, q0, G=w[work_block(p_plant, "H")].copy())
     if sc.trajectory.mode == "joint":  # start on the trajectory: zero initial tracking error
         from ..control.trajectories import evaluate
@@ -365,7 +366,8 @@ def run_variant(setup: SimulationSetup, name: str,
     inp = setup.inputs[name]
     buf = _buffers(setup, inp, name)
     loop = setup.loop
-    K.run_kernel(inp, buf, 0, 0, 0, loop)  # compile (or load the cache) outside the timing
+    with kernel_compile():  # compile (or load the cache) outside the timing
+        K.run_kernel(inp, buf, 0, 0, 0, loop)
     chunk = max(1, setup.n_steps // 50)
     chunk = (chunk // inp.config[K.C_SAVE_EVERY] + 1) * inp.config[K.C_SAVE_EVERY] \
         * inp.config[K.C_CTRL_EVERY]
@@ -548,7 +550,8 @@ def _iter_prange(scs, dt, t_end, workers, finish):
     for i, setup in setups.items():
         for name, inp in setup.inputs.items():
             buf = _buffers(setup, inp)
-            K.run_kernel(inp, buf, 0, 0, 0, setup.loop)  # compile or load outside the batch
+            with kernel_compile():  # compile or load outside the batch
+                K.run_kernel(inp, buf, 0, 0, 0, setup.loop)
             bufs[(i, name)] = buf
             key = (id(setup.batch), numba.typeof(inp), numba.typeof(buf))
             groups.setdefault(key, []).append((i, name))

@@ -48,9 +48,9 @@ import numpy as np
 
 from .._jit import jit
 from .._validate import zoh
-from ..engine.layout import P_WALL, W_FLAG, W_H, W_X
-from ..engine.physics import fk, kinematics, ldl_solve, model_acceleration
-from ..model.environment import E_KE, E_NX, E_NY, E_NZ, E_OFFSET, E_ON
+from ..engine.kernel import model_wall_force
+from ..engine.layout import W_FLAG, W_H
+from ..engine.physics import ldl_solve, model_acceleration
 
 __all__ = ["HybridGains", "HybridParams", "HybridState", "make_hybrid", "hybrid_step",
            "make"]
@@ -210,26 +210,6 @@ def make_hybrid(g: HybridGains, n: int, h: float, sigma_enc: float, sigma_force:
                         z(3), z(n), z(n), z(n), z(n), np.full(n, sig**2 / D), z(n), z(n),
                         z(n), z(1))
     return params, state
-
-
-@jit
-def _model_force(p_m, wm, q, out):
-    """Nominal wall force ``K_e max(0, pen(fk(q))) n`` (3,) N."""
-    for k in range(3):
-        out[k] = 0.0
-    ow = int(p_m[P_WALL])
-    if p_m[ow + E_ON] == 0.0:
-        return
-    kinematics(p_m, wm, q)
-    fk(p_m, wm)
-    ox = int(p_m[W_X])
-    pen = p_m[ow + E_OFFSET] - (p_m[ow + E_NX] * wm[ox] + p_m[ow + E_NY] * wm[ox + 1]
-                                + p_m[ow + E_NZ] * wm[ox + 2])
-    if pen > 0.0:
-        ke = p_m[ow + E_KE]
-        out[0] = ke * pen * p_m[ow + E_NX]
-        out[1] = ke * pen * p_m[ow + E_NY]
-        out[2] = ke * pen * p_m[ow + E_NZ]
 
 
 @jit
@@ -593,7 +573,7 @@ def hybrid_step(params, state, inp, k, h, out):
     # ---- force part (38) at this estimator's angle estimate ---------------------------
     for j in range(n):
         S.q_c[j] = S.zj[j, 0]
-    _model_force(inp.p_m, inp.wm, S.q_c, S.fm_)
+    model_wall_force(inp.p_m, inp.wm, S.q_c, S.fm_)
     for kk in range(3):
         target = inp.fm[kk] - S.fm_[kk]
         S.zf2[kk] = target + (S.zf2[kk] - target) * np.exp(-P_.kf2[kk] * h)
