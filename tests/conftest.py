@@ -1,9 +1,9 @@
 import os
 
-# The suite compiles many kernels and runs each briefly: LLVM -O1 for them (about 20 % less
-# compile, bit-identical results; hydroftc._jit.kernel_compile). Set before hydroftc is
-# imported; an explicit HYDROFTC_KERNEL_OPT wins.
-os.environ.setdefault("HYDROFTC_KERNEL_OPT", "1")
+# The suite compiles many kernels and runs each briefly: their "compile" build (estimator
+# steps as calls, LLVM -O1: about half the cold compile, bit-identical results;
+# hydroftc._jit). Set before hydroftc is imported; an explicit HYDROFTC_KERNEL_BUILD wins.
+os.environ.setdefault("HYDROFTC_KERNEL_BUILD", "compile")
 
 import numpy as np
 import pytest

@@ -536,3 +536,16 @@ def test_kernel_compile_sets_the_opt_level_and_restores_it(monkeypatch):
     with _jit.kernel_compile():
         assert int(config.OPT) == level
     assert int(config.OPT) == before
+
+
+def test_the_compile_build_makes_the_estimator_steps_calls(monkeypatch):
+    """HYDROFTC_KERNEL_BUILD: "run" keeps kernel.py's inlined estimator steps, "compile"
+    turns them into stage calls (hydroftc._jit); nothing else of the text changes."""
+    from hydroftc.engine import codegen
+
+    monkeypatch.setattr(codegen, "KERNEL_BUILD", "run")
+    run = codegen.kernel_source(None)
+    monkeypatch.setattr(codegen, "KERNEL_BUILD", "compile")
+    comp = codegen.kernel_source(None)
+    assert run.count("\n@jit_inline\n") >= 4 and comp.count("\n@jit_inline\n") == 0
+    assert comp == run.replace("\n@jit_inline\n", "\n@jit_stage\n")

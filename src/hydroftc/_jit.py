@@ -14,13 +14,17 @@ the interpreter). Not used for the physics and the estimators' internals: measur
 made the compile slower (38 -> 45-50 s), as LLVM then inlines every function that has a
 single caller left and optimises much larger functions.
 
-``kernel_compile()`` is the context the runner compiles a kernel in: LLVM's module passes at
-the level ``HYDROFTC_KERNEL_OPT`` (0-3; default 3, numba's ``NUMBA_OPT`` default; machine
-code generation keeps numba's level). -O1 compiles the case-1 kernel in about 20 % less
-time (52 -> 42-48 s CPU, two alternated pairs on a loaded machine) and runs it about 5 %
-slower (2.25-2.31 vs 2.13-2.19 us/step), with bit-identical outputs (no fast-math: LLVM
-may not reassociate); the test suite, which compiles many kernels and runs them briefly,
-uses -O1 (tests/conftest.py).
+**Kernel builds** (``HYDROFTC_KERNEL_BUILD``): ``"run"`` (default) inlines the bundled
+estimator steps into ``run_loop`` (numba IR) and optimises at -O3: the fastest loop.
+``"compile"`` makes those steps real calls (`jit_stage`) and optimises at -O1
+(``kernel_compile``): for work that compiles many kernels and runs each briefly (the test
+suite sets it). Measured on case 1 (2-s runs, min of 3, three alternated rounds on a loaded
+2-core machine; cold compiles one process each): "run" 1.95-2.03 / 2.07-2.13 / 3.68-3.78
+us/step for the paper ESO / jump-hold / gravity EKF and about 60 s cold compile; "compile"
+2.05-2.20 / 2.25-2.39 / 4.65-4.88 us/step (+7 / +10 / +28 %: a call passes every array of
+the estimator's named tuples with a reference-count pair) and 29-45 s. Results are
+bit-identical (no fast-math: LLVM may not reassociate). A generated kernel's module name
+includes the build, so numba caches each build apart.
 
 ``jit_parallel`` (``parallel=True``) is for the batched entry point only
 (`hydroftc.engine.kernel.run_batch`: ``prange`` over independent runs); it is compiled
@@ -63,7 +67,11 @@ def jit_stage(fn):
     return disp
 
 
-KERNEL_OPT = int(os.environ.get("HYDROFTC_KERNEL_OPT", "3"))
+KERNEL_BUILDS = ("run", "compile")
+KERNEL_BUILD = os.environ.get("HYDROFTC_KERNEL_BUILD", "run")
+if KERNEL_BUILD not in KERNEL_BUILDS:
+    raise ValueError(f"HYDROFTC_KERNEL_BUILD={KERNEL_BUILD!r}: not one of {KERNEL_BUILDS}")
+KERNEL_OPT = 3 if KERNEL_BUILD == "run" else 1  # LLVM module passes of a kernel compile
 _opt_lock = threading.Lock()
 
 

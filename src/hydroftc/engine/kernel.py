@@ -60,7 +60,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import prange
 
-from hydroftc._jit import jit, jit_parallel, jit_stage
+from hydroftc._jit import jit, jit_inline, jit_parallel, jit_stage
 from hydroftc._linalg import cholesky_apply, cholesky_factor
 from hydroftc.control.fbsmc import nb_sign
 from hydroftc.control.ik import nb_dls_solve
@@ -358,12 +358,13 @@ def model_wall_force(p_m, wm, q, out):
 # ---- bundled estimators: the step functions of hydroftc.estimation.bundled --------------
 # (defined here because they evaluate the nominal model with this module's physics, which a
 # generated kernel specialises; parameters and states: the named tuples of bundled.py).
-# Real calls (`jit_stage`), as a plug-in's step: inlining them into run_loop (numba IR,
-# ``inline="always"``) saved a reference-count pair per array of their params and state
-# each sample, but cost 9 s of cold compile (56 s -> 45 s measured) for no measurable speed.
+# Inlined into run_loop (numba IR, `jit_inline`): a call would pay a reference-count pair
+# per array of their params and state each sample (+7 to +28 % per step, measured). The
+# "compile" kernel build (hydroftc._jit: the test suite) makes them real calls, which
+# halves the cold compile; a plug-in's step is always a real call.
 
 
-@jit_stage
+@jit_inline
 def _eso_steps(eso, z, zf2, inp, acc, out):
     """The shared part of the paper's ESO and the estimators that use its force part (38):
     one step of (13)/(38) (`nb_eso_step`, with the model force ``out.f_model`` at the
@@ -373,7 +374,7 @@ def _eso_steps(eso, z, zf2, inp, acc, out):
         out.f2[k] = zf2[k]
 
 
-@jit_stage
+@jit_inline
 def _start_eso(z, zf2, inp):
     """The ESO (13)/(38) at the first sample: the reading, the reference velocity, no
     encoder fault, the force fault equal to the force reading (no wall force assumed)."""
@@ -385,7 +386,7 @@ def _start_eso(z, zf2, inp):
         zf2[k] = inp.fm[k]
 
 
-@jit_stage
+@jit_inline
 def paper_eso_step(P, st, inp, k, h, out):
     """The paper's robust ESO (13)/(38) (`hydroftc.estimation.eso`): its model terms at the
     state of ``P.model_state`` (true: the oracle fields; measured: the readings and their
@@ -511,7 +512,7 @@ def ekf_step(ekf, ekf_st, p_m, wm, y, tau_meas, tau_ext):
     return nb_ekf_step(ekf, ekf_st, mode, ok, y, tau_meas, tau_ext)
 
 
-@jit_stage
+@jit_inline
 def jump_hold_step(P, st, inp, k, h, out):
     """The project's jump-hold observer (estimation/detector.py) with the force part (38)
     of the paper's ESO at its angle estimate (the ESO's encoder part runs with a zero model
@@ -548,7 +549,7 @@ def jump_hold_step(P, st, inp, k, h, out):
     return ST_OK
 
 
-@jit_stage
+@jit_inline
 def gravity_ekf_step(P, st, inp, k, h, out):
     """The project's gravity-referenced EKF (estimation/ekf.py; its own parameters and state
     ``P.ekf``, ``st.ekf``), with the joint torques ``J_a x3`` of the pressure sensors and
@@ -581,7 +582,7 @@ def gravity_ekf_step(P, st, inp, k, h, out):
     return ST_OK
 
 
-@jit_stage
+@jit_inline
 def _ekf(ekf, ekf_st, p_m, wm, y, x3m, fm, zf2, q_c, tau_meas, tau_ext):
     """One step of the EKF (estimation/ekf.py) with the joint torques ``J_a x3`` of the
     pressure sensors and ``J^T (f_m - xf2_hat)`` at its angle estimate. Returns a `Status`
@@ -609,7 +610,7 @@ def _ekf(ekf, ekf_st, p_m, wm, y, x3m, fm, zf2, q_c, tau_meas, tau_ext):
     return ST_OK
 
 
-@jit_stage
+@jit_inline
 def passthrough_step(P, st, inp, k, h, out):
     """No observer: the estimates are the readings and their Levant derivative, zero
     encoder and force faults. ``out.f_model``: the model wall force at the first reading
