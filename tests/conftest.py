@@ -1,7 +1,7 @@
 import os
 
 # The suite compiles many kernels and runs each briefly: their "compile" build (estimator
-# steps as calls, LLVM -O1: about half the cold compile, bit-identical results;
+# steps as calls, LLVM -O1: 20-40 % less cold-compile CPU, bit-identical results;
 # hydroftc._jit). Set before hydroftc is imported; an explicit HYDROFTC_KERNEL_BUILD wins.
 os.environ.setdefault("HYDROFTC_KERNEL_BUILD", "compile")
 

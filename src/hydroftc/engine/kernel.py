@@ -361,7 +361,7 @@ def model_wall_force(p_m, wm, q, out):
 # Inlined into run_loop (numba IR, `jit_inline`): a call would pay a reference-count pair
 # per array of their params and state each sample (+7 to +28 % per step, measured). The
 # "compile" kernel build (hydroftc._jit: the test suite) makes them real calls, which
-# halves the cold compile; a plug-in's step is always a real call.
+# cuts the cold compile by 20-40 % (CPU); a plug-in's step is always a real call.
 
 
 @jit_inline
