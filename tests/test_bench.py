@@ -231,3 +231,216 @@ def test_bench_spec_fixes_nuisance_axes_and_selects_classes():
     assert set(spec.set["variants"]) == {"hybrid"}
     with pytest.raises(ValueError, match="force_step"):
         bench_spec("case1", runs=1, classes=["force_step"])
+
+
+# ---- ranges files, machines -------------------------------------------------------------
+
+ISSUE13 = "benchmarks/catalogues/issue13.toml"
+
+# sha256 of json.dumps(catalogue(...), sort_keys=True) computed with the catalogue before
+# ranges files and scenario machines existed: the default draws must not change
+DEFAULT_DIGESTS = {
+    ("case1", 3, 0, None): "73ab130147639e7d6b9ac13c484f31beccf39dfe87b4a5b925a557acf4dda2d2",
+    ("case2", 3, 7, 10.0): "ef74dccba49d50e1dd36cc0e61a512a7af5ff5d2bce609ccd429c0d46823486f",
+    ("case1", 2, 5, 4.0): "e169cbfefbd214476cb8b362cfc4637a2b8518254aeb1434b4adb581a3cbd41a",
+}
+
+
+def _issue13_path():
+    from pathlib import Path
+
+    return Path(__file__).resolve().parent.parent / ISSUE13
+
+
+@pytest.mark.parametrize("key", sorted(DEFAULT_DIGESTS, key=str))
+def test_default_catalogue_is_unchanged(key):
+    import hashlib
+
+    from hydroftc.bench import load_ranges
+
+    pts = catalogue(*key)
+    digest = hashlib.sha256(json.dumps(pts, sort_keys=True).encode()).hexdigest()
+    assert digest == DEFAULT_DIGESTS[key]
+    assert catalogue(*key, ranges=None) == pts == catalogue(*key, ranges=load_ranges({}))
+
+
+BAD_FILES = [  # (file text, what the message must name)
+    ("[enc_rampp]\nmagnitude = [1.0, 2.0]\n", ["enc_rampp", "enc_ramp"]),
+    ("[enc_ramp]\nfrequency_hz = [1.0, 2.0]\n", ["enc_ramp.frequency_hz", "unknown parameter"]),
+    ("[enc_step]\nmagnitude = [\"+-\", 10.0, 1.0]\n", ["enc_step.magnitude", "low 10 > high 1"]),
+    ("[enc_ramp]\nduration_s = [-1.0, 2.0]\n", ["enc_ramp.duration_s", "-1"]),
+    ("[enc_ramp]\nduration_s = 0.0\n", ["enc_ramp.duration_s", "> 0"]),
+    ("[enc_sinusoid]\nfrequency_hz = [\"a\", 2.0]\n", ["enc_sinusoid.frequency_hz",
+                                                      "not a finite number"]),
+    ("[enc_drift]\nmagnitude = true\n", ["enc_drift.magnitude", "bool"]),
+    ("[enc_intermittent]\nduty = [0.5, 1.5]\n", ["enc_intermittent.duty", "<= 1"]),
+    ("[enc_step]\nmagnitude = [\"+-\", -1.0, 2.0]\n", ["enc_step.magnitude", ">= 0"]),
+    ("[enc_step]\nmagnitude = [1.0, 2.0, 3.0]\n", ["enc_step.magnitude"]),
+    ("[nuisance]\n\"noise.encoder_dge\" = 0.05\n", ["nuisance.noise.encoder_dge",
+                                                   "encoder_deg"]),
+    ("[nuisance]\n\"model_mismatch.mass_scale\" = [1.1, 0.9]\n",
+     ["nuisance.model_mismatch.mass_scale", "low 1.1 > high 0.9"]),
+    ("[nuisance]\n\"faults.0.magnitude\" = 1.0\n", ["nuisance.faults.0.magnitude"]),
+    ("onset_window = [0.5, 0.3]\n", ["onset_window", "low 0.5 > high 0.3"]),
+    ("onset_window = [0.3, 1.5]\n", ["onset_window", "<= 1"]),
+    ("classes = [\"enc_step\", \"enc_nope\"]\n", ["classes", "enc_nope"]),
+    ("[enc_step\n", ["not valid TOML"]),
+]
+
+
+@pytest.mark.parametrize(("text", "names"), BAD_FILES, ids=[n[0] for _, n in BAD_FILES])
+def test_a_bad_ranges_file_names_the_file_and_the_field(tmp_path, text, names):
+    from hydroftc.bench import RangesError, load_ranges
+
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(RangesError) as err:
+        load_ranges(p)
+    msg = str(err.value)
+    assert msg.startswith(str(p)), msg
+    for n in names:
+        assert n in msg, msg
+
+
+def test_ranges_classes_must_be_on_the_machine_and_cli_rejects_bad_files(tmp_path):
+    from hydroftc.bench import load_ranges
+
+    p = tmp_path / "c.toml"
+    p.write_text('classes = ["force_step"]\n')
+    with pytest.raises(ValueError, match=r"c\.toml: classes.*force_step"):
+        catalogue("case1", runs=1, ranges=load_ranges(p))
+    assert {q["meta.class"] for q in catalogue("case2", runs=1, ranges=p)} == {"force_step"}
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[enc_ramp]\nduration_s = [2.0, 1.0]\n")
+    for args, names in ((["--ranges", str(bad)], ["bad.toml", "enc_ramp.duration_s"]),
+                        (["--ranges", str(tmp_path / "none.toml")], ["--ranges"]),
+                        (["--machine", "case9"], ["--machine", "case9", "excavator_free"])):
+        r = CliRunner().invoke(app, ["bench", "faults", "--out", str(tmp_path / "o"), *args])
+        assert r.exit_code == 2, r.output
+        for n in names:
+            assert n in r.output, r.output
+        assert not (tmp_path / "o").exists()  # nothing ran
+
+
+def _within(x, spec):
+    if isinstance(spec, float):
+        return x == spec
+    if spec[0] == "+-":
+        return spec[1] <= abs(x) <= spec[2]
+    return spec[0] <= x <= spec[1]
+
+
+@pytest.mark.parametrize("machine", ["case1", "case2"])
+def test_issue13_ranges_are_respected(machine):
+    from hydroftc.bench import RANGES, load_ranges
+
+    rg = load_ranges(_issue13_path())
+    assert rg.ranges["enc_ramp"] == {"magnitude": ("+-", 1.0, 10.0), "duration_s": (0.5, 10.0)}
+    assert rg.ranges["force_step"]["magnitude"] == ("+-", 2.0, 15.0)
+    assert rg.ranges["enc_noise"] == RANGES["enc_noise"]  # not named: the default
+    pts = catalogue(machine, runs=20, seed=3, t_end=10.0, ranges=rg)
+    assert len(pts) == 20 * len(CLASSES[machine])
+    for p in pts:
+        assert p["noise.encoder_deg"] == 0.05 and p["model_mismatch.mass_scale"] == 1.0
+        assert p["model_mismatch.leakage_scale"] == 1.0
+        assert p["estimator_assumptions.encoder_noise_deg"] == 0.05
+        assert 0.0 <= p["noise.force_N"] <= 0.1  # the default draw
+        cls = p["meta.class"]
+        for f in p["faults"]:
+            for name, spec in rg.ranges[cls].items():
+                assert _within(f[name], spec), (cls, name, f[name])
+            if cls != "enc_at_t0":
+                assert 3.0 <= f["onset_s"] <= 5.0
+    by = {c: [p["faults"][0]["magnitude"] for p in pts if p["meta.class"] == c]
+          for c in ("enc_gain", "enc_drift", "force_gain", "force_drift")}
+    for c, spec in (("enc_gain", 0.05), ("enc_drift", 0.5), ("force_gain", 0.1),
+                    ("force_drift", 2.0)):
+        if c in CLASSES[machine]:
+            assert max(map(abs, by[c])) <= spec
+    # every point is a valid scenario
+    assert len(expand(bench_spec(machine, runs=1, seed=3, t_end=10.0, ranges=rg,
+                                 estimators=["hybrid"]))) == len(CLASSES[machine])
+
+
+def test_ranges_file_fixes_a_nuisance_axis_without_moving_the_other_draws(tmp_path):
+    p = tmp_path / "r.toml"
+    p.write_text('onset_window = [0.1, 0.2]\n[nuisance]\n"model_mismatch.mass_scale" = 1.1\n'
+                 '"noise.encoder_deg" = [0.04, 0.06]\n"model_mismatch.wall_stiffness_scale"'
+                 ' = [0.8, 1.2]\n[enc_step]\nmagnitude = 4.0\n')
+    a = catalogue("case1", runs=4, seed=1, t_end=10.0)
+    b = catalogue("case1", runs=4, seed=1, t_end=10.0, ranges=p)
+    for pa, pb in zip(a, b, strict=True):
+        assert pb["model_mismatch.mass_scale"] == 1.1
+        assert 0.04 <= pb["noise.encoder_deg"] <= 0.06
+        assert 0.8 <= pb["model_mismatch.wall_stiffness_scale"] <= 1.2
+        if pb["meta.class"] == "enc_step":  # a fixed parameter draws nothing
+            assert pb["faults"][0]["magnitude"] == 4.0
+        else:  # fixing or moving a nuisance axis keeps the stream of every other draw
+            assert pb["noise.seed"] == pa["noise.seed"]
+            assert pb["noise.force_N"] == pa["noise.force_N"]
+            assert [f.get("magnitude") for f in pb["faults"]] == \
+                [f.get("magnitude") for f in pa["faults"]]
+        for f in pb["faults"]:
+            assert f["onset_s"] == 0.0 or 1.0 <= f["onset_s"] <= 2.0
+
+
+@pytest.mark.parametrize(("machine", "joints", "contact"), [
+    ("case1", ("joint2", "joint3"), False), ("case2", ("joint2", "joint3"), True),
+    ("excavator_free", ("boom", "arm", "bucket"), False),
+    ("excavator_contact", ("boom", "arm", "bucket"), True),
+    ("six_dof", tuple(f"joint{k}" for k in range(1, 7)), False)])
+def test_machines_give_their_joints_and_classes(machine, joints, contact):
+    from hydroftc.bench import CONTACT_CLASSES, FREE_CLASSES, load_machine
+
+    m = load_machine(machine)
+    assert m.joints == joints and m.contact is contact and m.force_axis == 2
+    assert m.classes == (CONTACT_CLASSES if contact else FREE_CLASSES)
+    if machine in CLASSES:
+        assert list(m.classes) == CLASSES[machine]
+
+
+@pytest.mark.parametrize("machine", ["excavator_free", "six_dof"])
+def test_a_machine_with_more_joints_draws_channels_over_all_of_them(machine):
+    from hydroftc.bench import load_machine
+
+    n = load_machine(machine).n
+    pts = catalogue(machine, runs=30, seed=0, t_end=10.0)
+    enc = [c for p in pts if p["meta.sensor"] == "encoder"
+           for c in json.loads(p["meta.channels"])]
+    assert set(enc) == set(range(n))
+    pres = {p["faults"][0]["channel"] for p in pts if p["meta.sensor"] == "pressure"}
+    assert pres == set(range(n))
+    for p in pts:
+        if p["meta.class"] == "enc_two_joints":
+            ch = [f["channel"] for f in p["faults"]]
+            assert len(set(ch)) == 2 and all(0 <= c < n for c in ch)
+
+
+def test_a_scenario_file_is_a_machine_and_scoring_uses_its_joints(tmp_path):
+    from hydroftc.bench import load_machine, table_joints
+    from hydroftc.scenario import load_scenario
+
+    src = load_scenario("excavator_free")
+    p = tmp_path / "exc.toml"
+    import tomli_w
+
+    p.write_bytes(tomli_w.dumps(json.loads(json.dumps(
+        src.model_dump(by_alias=True, exclude_none=True), default=str))).encode())
+    m = load_machine(str(p))
+    assert m.joints == ("boom", "arm", "bucket") and m.name == str(p.resolve())
+    spec = bench_spec(str(p), runs=1, seed=0, t_end=2.0, estimators=["jump_hold"])
+    assert spec.base == str(p.resolve()) and len(expand(spec)) == len(m.classes)
+    with pytest.raises(ValueError, match="--machine"):
+        load_machine(str(tmp_path / "missing.toml"))
+    # scoring reads the joints of the table (no case-1 default)
+    ds = hand_ds().assign_coords(joint=["boom", "arm"])
+    ds["fault_encoder"].values[0, 1000:, 1] = 5 * DEG
+    ds["fault_detected"].values[0, 1010:, 1] = 1.0
+    mt = compute_metrics(ds)
+    row = {"point": 0, "meta.class": "enc_step", "meta.run": 0, "meta.sensor": "encoder",
+           "meta.channels": json.dumps([1]), "t_end": 4.0, "variant": "est",
+           **flatten_metrics(mt["variants"]["est"], mt["joints"])}
+    table = pd.DataFrame([row])
+    assert table_joints(table) == ("boom", "arm")
+    s = score_runs(table).iloc[0]
+    assert s["detection_delay_s"] == pytest.approx(0.01, abs=1e-12) and s["missed"] == 0.0

@@ -4,8 +4,11 @@
     res.scoreboard   # estimator x fault class: detection delay, missed rate, ...
 
 `catalogue` draws ``runs`` scenarios per fault class (`CLASSES`, ranges in `RANGES`) on a
-bundled machine: the machine's scenario with its faults replaced by the drawn ones, and
-with drawn noise and model mismatch (`NUISANCE`). Every estimator of hydroftc runs on each
+machine (`load_machine`: a bundled scenario or a scenario file; the faults go on its
+active joints and its contact-force axis, the classes follow from what it has:
+`machine_classes`): the machine's scenario with its faults replaced by the drawn ones, and
+with drawn noise and model mismatch (`NUISANCE`). A ranges file (`load_ranges`, TOML,
+``--ranges``) replaces ranges, nuisance axes, the onset window and the classes. Every estimator of hydroftc runs on each
 (`DEFAULT_ESTIMATORS` of `ESTIMATOR_VARIANTS`, all with ``feedback = "estimated"``;
 ``estimators=`` picks others, the oracle ``paper_eso_oracle`` among them). The runs go
 through `sweep`
@@ -14,12 +17,13 @@ through `sweep`
 `scoreboard` aggregates them per estimator x class. docs/benchmark.md defines every
 class, range and score.
 
-Onsets are drawn in ``[0.3, 0.5] * t_end`` (class ``enc_at_t0``: at 0), so a run has at
+Onsets are drawn in ``[0.3, 0.5] * t_end`` by default (class ``enc_at_t0``: at 0), so a run has at
 least half its horizon after the onset; ``t_end`` defaults to the machine's horizon.
 """
 
 from __future__ import annotations
 
+import difflib
 import json
 import math
 from collections.abc import Callable
@@ -31,9 +35,12 @@ import numpy as np
 
 from .sweeps import SweepSpec, binomial_ci, sweep
 
-__all__ = ["CLASSES", "DEFAULT_ESTIMATORS", "ESTIMATOR_VARIANTS", "NUISANCE", "RANGES",
-           "BenchResult", "accepted_estimators", "bench_faults", "catalogue", "heatmap",
-           "resolve_estimators", "score_runs", "scoreboard"]
+__all__ = ["CLASSES", "CONTACT_CLASSES", "DEFAULT_ESTIMATORS", "ESTIMATOR_VARIANTS",
+           "FREE_CLASSES", "KIND_PARAMS", "NUISANCE", "RANGES", "BenchResult",
+           "CatalogueRanges", "Machine", "RangesError", "accepted_estimators", "bench_spec",
+           "bench_faults", "catalogue", "default_ranges", "heatmap", "load_machine",
+           "load_ranges", "machine_classes", "parse_ranges", "resolve_estimators",
+           "score_runs", "scoreboard", "table_joints"]
 
 #: The named estimator variants of the benchmark: variant name -> variant (all feed their
 #: estimates back). ``paper_eso`` runs the paper's ESO with its model at the measured state
@@ -97,7 +104,9 @@ def resolve_estimators(names=None) -> dict[str, dict[str, str]]:
                              f"{sorted(set(ESTIMATOR_VARIANTS) | set(accepted))}")
     return out
 
-#: Fault classes per machine (case1: free motion; case2: contact with the wall).
+#: Fault classes per machine (case1: free motion; case2: contact with the wall). Any other
+#: scenario gets the list of its kind (`machine_classes`): free motion (joint mode) the
+#: case-1 list, contact (task mode with the wall enabled) the case-2 list.
 CLASSES: dict[str, list[str]] = {
     "case1": ["fault_free", "enc_step", "enc_ramp", "enc_drift", "enc_sinusoid",
               "enc_intermittent", "enc_stuck", "enc_gain", "enc_noise", "enc_at_t0",
@@ -105,6 +114,8 @@ CLASSES: dict[str, list[str]] = {
     "case2": ["fault_free", "force_step", "force_drift", "force_gain", "force_stuck",
               "pressure_offset", "pressure_drift", "enc_step"],
 }
+FREE_CLASSES: tuple[str, ...] = tuple(CLASSES["case1"])
+CONTACT_CLASSES: tuple[str, ...] = tuple(CLASSES["case2"])
 
 #: Documented ranges of the drawn fault parameters (uniform; a sign is drawn with equal
 #: probability where a range says "+-"). Units: deg, deg/s (encoders), N, N/s (force), Pa,
@@ -150,32 +161,320 @@ def _draw(rng: np.random.Generator, spec: tuple) -> float:
     return float(rng.uniform(spec[0], spec[1]))
 
 
+@dataclass(frozen=True)
+class Machine:
+    """A benchmark machine: a scenario (bundled name or TOML file) and what the catalogue
+    draws on it. ``joints``: the arm's active joints (``joint_names`` of its model; the
+    fault channels 0..n-1 are these, case1/case2: ``joint2``, ``joint3``); ``contact``:
+    task mode against an enabled wall (the force sensor is in the loop); ``force_axis``:
+    the index of the contact-force axis (``trajectory.force.axis``); ``classes``: the
+    fault classes it runs (`machine_classes`)."""
+
+    name: str  # as given: bundled name or file path
+    scenario: Any
+    joints: tuple[str, ...]
+    contact: bool
+    force_axis: int
+    classes: tuple[str, ...]
+
+    @property
+    def n(self) -> int:
+        return len(self.joints)
+
+
+def machine_classes(joints: tuple[str, ...] | int, contact: bool) -> tuple[str, ...]:
+    """The fault classes of a machine: contact machines run `CONTACT_CLASSES` (fault-free,
+    the force classes, the pressure classes, ``enc_step``), free-motion machines
+    `FREE_CLASSES` (``enc_two_joints`` only with two or more active joints)."""
+    n = joints if isinstance(joints, int) else len(joints)
+    if contact:
+        return CONTACT_CLASSES
+    return tuple(c for c in FREE_CLASSES if c != "enc_two_joints" or n >= 2)
+
+
+def load_machine(machine) -> Machine:
+    """`Machine` of a bundled scenario name (`hydroftc.scenario.list_scenarios`) or a
+    scenario TOML file; a `Machine` is returned as it is. Raises ValueError naming
+    ``--machine`` for anything else (the scenario's own error appended)."""
+    from .scenario import ScenarioError, arm_model, list_scenarios, load_scenario
+
+    if isinstance(machine, Machine):
+        return machine
+    name = str(machine)
+    bundled = [n for n, _ in list_scenarios()]
+    if name not in bundled and not Path(name).is_file():
+        raise ValueError(f"--machine: {name!r} is neither a bundled scenario "
+                         f"({', '.join(bundled)}) nor a scenario file")
+    try:
+        sc = load_scenario(name)
+        joints = tuple(arm_model(sc).joint_names)
+    except ScenarioError as err:
+        raise ValueError(f"--machine: {name!r}: {err}") from None
+    contact = bool(sc.environment.enabled and sc.trajectory.mode == "task")
+    return Machine(name=name if name in bundled else str(Path(name).resolve()),
+                   scenario=sc, joints=joints, contact=contact,
+                   force_axis="xyz".index(sc.trajectory.force.axis),
+                   classes=machine_classes(joints, contact))
+
+
 def _machine(machine: str):
-    from .scenario import load_scenario
-
-    if machine not in CLASSES:
-        raise ValueError(f"--machine: {machine!r} is not one of {sorted(CLASSES)}")
-    return load_scenario(machine)
+    return load_machine(machine).scenario
 
 
-def catalogue(machine: str = "case1", runs: int = 20, seed: int = 0,
-              t_end: float | None = None) -> list[dict[str, Any]]:
+# -------------------------------------------------------------- ranges files (TOML)
+
+#: The parameters a class's fault kind takes (what a ranges file may set per class).
+KIND_PARAMS: dict[str, tuple[str, ...]] = {
+    "step": ("magnitude",), "ramp": ("magnitude", "duration_s"), "drift": ("magnitude",),
+    "sinusoid": ("magnitude", "frequency_hz"),
+    "intermittent": ("magnitude", "period_s", "duty"), "stuck": (), "gain": ("magnitude",),
+    "noise": ("magnitude",), "none": ()}
+
+
+def class_kind(cls: str) -> str:
+    """The fault kind of a class (``"none"`` for ``fault_free``)."""
+    return "none" if cls == "fault_free" else _KINDS[cls.split("_", 1)[1]]
+
+
+@dataclass(frozen=True)
+class CatalogueRanges:
+    """What a ranges file (`load_ranges`) changes: the per-class parameter ranges (merged
+    over `RANGES`), the nuisance axes (merged over `NUISANCE`; a value is a range
+    ``(a, b)`` or a fixed number), the onset window (fraction of ``t_end``) and the
+    classes to run (None: all of the machine). ``source``: the file, for messages."""
+
+    ranges: dict[str, dict[str, Any]]
+    nuisance: dict[str, Any]
+    onset_window: tuple[float, float] = (0.3, 0.5)
+    classes: tuple[str, ...] | None = None
+    source: str = "defaults"
+
+
+def default_ranges() -> CatalogueRanges:
+    """The catalogue's documented ranges (`RANGES`, `NUISANCE`, `ONSET_WINDOW`)."""
+    return CatalogueRanges(ranges={c: dict(r) for c, r in RANGES.items()},
+                           nuisance=dict(NUISANCE), onset_window=tuple(ONSET_WINDOW))
+
+
+class RangesError(ValueError):
+    """An invalid ranges file; the message starts with the file and the field path."""
+
+
+def _is_num(x) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _param_bounds(cls: str, param: str) -> tuple[float | None, bool, float | None]:
+    """(lower bound, lower bound exclusive, upper bound) of a fault parameter's values."""
+    if param in ("duration_s", "period_s", "frequency_hz"):
+        return 0.0, True, None
+    if param == "duty":
+        return 0.0, True, 1.0
+    if param == "magnitude" and cls.endswith("_noise"):
+        return 0.0, False, None  # a standard deviation
+    return None, False, None
+
+
+def _range_value(where: str, v, bounds=(None, False, None)) -> Any:
+    """A checked range: ``["+-", a, b]`` (0 <= a <= b), ``[a, b]`` (a <= b) or a number;
+    values within `bounds`. Returns the tuple form (or the number)."""
+    lo_b, excl, hi_b = bounds
+
+    def within(x, what):
+        if lo_b is not None and (x <= lo_b if excl else x < lo_b):
+            raise RangesError(f"{where}: {what} {x:g} must be {'>' if excl else '>='} "
+                              f"{lo_b:g}")
+        if hi_b is not None and x > hi_b:
+            raise RangesError(f"{where}: {what} {x:g} must be <= {hi_b:g}")
+
+    if _is_num(v):
+        within(float(v), "value")
+        return float(v)
+    if not isinstance(v, list | tuple):
+        raise RangesError(f"{where}: expected a number, [low, high] or [\"+-\", low, high], "
+                          f"got {type(v).__name__} {v!r}")
+    signed = len(v) == 3 and v[0] == "+-"
+    nums = list(v[1:] if signed else v)
+    if len(nums) != 2 or (len(v) == 3 and not signed):
+        raise RangesError(f"{where}: expected [low, high] or [\"+-\", low, high], got {v!r}")
+    for x in nums:
+        if not _is_num(x):
+            raise RangesError(f"{where}: {x!r} is not a finite number (in {v!r})")
+    lo, hi = float(nums[0]), float(nums[1])
+    if lo > hi:
+        raise RangesError(f"{where}: low {lo:g} > high {hi:g}")
+    if signed:
+        if lo < 0:
+            raise RangesError(f"{where}: a \"+-\" range takes magnitudes >= 0, got low {lo:g}")
+        within(lo, "low")
+        return ("+-", lo, hi)
+    within(lo, "low")
+    within(hi, "high")
+    return (lo, hi)
+
+
+def parse_ranges(data: dict, source: str = "ranges") -> CatalogueRanges:
+    """Check a ranges table (the parsed TOML of `load_ranges`) and merge it over the
+    defaults. Every error is a `RangesError` naming `source` and the field: an unknown
+    class or parameter of a class, a range with low > high, a negative or zero duration,
+    period or frequency, a duty outside (0, 1], a non-number, an unknown nuisance path,
+    a bad ``onset_window`` or ``classes``."""
+    from .scenario import ScenarioError, _set_path
+
+    out = default_ranges()
+    ranges, nuisance = out.ranges, out.nuisance
+    onset, classes = out.onset_window, None
+    for key, val in data.items():
+        where = f"{source}: {key}"
+        if key == "onset_window":
+            w = _range_value(where, val, (0.0, False, 1.0))
+            if not isinstance(w, tuple) or w[0] == "+-":
+                raise RangesError(f"{where}: expected [low, high] (fractions of t_end), "
+                                  f"got {val!r}")
+            onset = w
+        elif key == "classes":
+            if not isinstance(val, list) or not val or \
+                    not all(isinstance(c, str) for c in val):
+                raise RangesError(f"{where}: expected a non-empty list of class names, "
+                                  f"got {val!r}")
+            unknown = [c for c in val if c not in RANGES]
+            if unknown:
+                raise RangesError(f"{where}: unknown class {unknown[0]!r} (classes: "
+                                  f"{', '.join(RANGES)})")
+            classes = tuple(val)
+        elif key == "nuisance":
+            if not isinstance(val, dict):
+                raise RangesError(f"{where}: expected a table of dot paths")
+            for path, v in val.items():
+                w = f"{where}.{path}"
+                if path == "noise.seed":
+                    raise RangesError(f"{w}: drawn per run (the seed of the noise streams); "
+                                      "it cannot be set")
+                top = path.split(".", 1)[0]
+                if top in ("faults", "variants", "arm", "time", "trajectory", "name"):
+                    raise RangesError(f"{w}: not a nuisance axis (use --set or the "
+                                      "catalogue's own options)")
+                try:  # the path must exist in a scenario (checked on a blank copy)
+                    _set_path(_template(), path, 0.0)
+                except ScenarioError as err:
+                    raise RangesError(f"{where}.{err}") from None
+                nuisance[path] = _range_value(w, v, (0.0, False, None))
+                if isinstance(nuisance[path], tuple) and nuisance[path][0] == "+-":
+                    raise RangesError(f"{w}: a nuisance axis takes [low, high] or a number")
+        elif key in RANGES:
+            if not isinstance(val, dict):
+                raise RangesError(f"{where}: expected a table of parameter ranges, got "
+                                  f"{type(val).__name__} {val!r}")
+            allowed = KIND_PARAMS[class_kind(key)]
+            merged = dict(ranges[key])
+            for param, v in val.items():
+                if param not in allowed:
+                    raise RangesError(f"{where}.{param}: unknown parameter of class {key!r} "
+                                      f"(kind {class_kind(key)!r} takes: "
+                                      f"{', '.join(allowed) or 'none'})")
+                merged[param] = _range_value(f"{where}.{param}", v, _param_bounds(key, param))
+            ranges[key] = merged
+        else:
+            close = difflib.get_close_matches(key, [*RANGES, "nuisance", "onset_window",
+                                                    "classes"], n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise RangesError(f"{where}: unknown class or section{hint} (classes: "
+                              f"{', '.join(RANGES)}; sections: nuisance, onset_window, "
+                              "classes)")
+    return CatalogueRanges(ranges=ranges, nuisance=nuisance, onset_window=tuple(onset),
+                           classes=classes, source=source)
+
+
+_TEMPLATE: list[dict] = []
+
+
+def _template() -> dict:
+    """A scenario's fields (the dot paths a nuisance axis may name), a fresh copy."""
+    if not _TEMPLATE:
+        from .scenario import load_scenario
+
+        _TEMPLATE.append(load_scenario("case2").model_dump(by_alias=True))
+    return json.loads(json.dumps(_TEMPLATE[0], default=str))
+
+
+def load_ranges(ranges) -> CatalogueRanges:
+    """A ranges file (TOML; the format is in docs/benchmark.md) checked and merged over the
+    defaults; None gives `default_ranges`; a `CatalogueRanges` or a dict (a parsed file)
+    is taken as it is / checked. Errors: `RangesError` naming the file and the field."""
+    from .scenario import ScenarioError, _read_toml
+
+    if ranges is None:
+        return default_ranges()
+    if isinstance(ranges, CatalogueRanges):
+        return ranges
+    if isinstance(ranges, dict):
+        return parse_ranges(ranges)
+    path = Path(ranges)
+    if not path.is_file():
+        raise RangesError(f"--ranges: no such file {str(path)!r}")
+    try:
+        data = _read_toml(path)
+    except ScenarioError as err:
+        raise RangesError(f"{path}: {str(err).removeprefix('scenario: ')}") from None
+    return parse_ranges(data, source=str(path))
+
+
+def _classes(m: Machine, rg: CatalogueRanges, classes) -> list[str]:
+    """The classes to run, in the machine's order: `classes` (``--class``) or the ranges
+    file's ``classes`` or all of the machine's; a class the machine lacks is an error."""
+    chosen, where = (classes, "classes") if classes is not None else (
+        rg.classes, f"{rg.source}: classes")
+    if chosen is None:
+        return list(m.classes)
+    unknown = [c for c in chosen if c not in m.classes]
+    if unknown:
+        raise ValueError(f"{where}: {unknown} not in {m.name}'s {list(m.classes)}")
+    return [c for c in m.classes if c in chosen]
+
+
+def catalogue(machine="case1", runs: int = 20, seed: int = 0,
+              t_end: float | None = None, ranges=None,
+              classes: list[str] | None = None) -> list[dict[str, Any]]:
     """The catalogue's points (sweep ``list`` mode): faults, nuisance values and ``meta.*``
     columns (class, sensor, faulty channels, onset). Deterministic for a seed: class ``k``
-    draws from ``default_rng([seed, k])``, so the runs of a class do not depend on the
-    other classes or on a larger ``runs`` (the first ``runs`` draws are the same)."""
-    base = _machine(machine)
+    (its index in the machine's class list) draws from ``default_rng([seed, k])``, so the
+    runs of a class do not depend on the other classes or on a larger ``runs`` (the first
+    ``runs`` draws are the same).
+
+    `machine`: a bundled scenario name or a scenario file (`load_machine`): the fault
+    channels are drawn over its active joints, the force faults on its contact axis.
+    `ranges`: a ranges file (`load_ranges`; None: `RANGES`, `NUISANCE`, `ONSET_WINDOW`).
+    A nuisance axis of `NUISANCE` consumes its draw also when the file fixes it (so fixing
+    one keeps every other draw); the file's other nuisance axes draw from
+    ``default_rng([seed, k, 1])``; a fixed fault parameter draws nothing. `classes` (or
+    else the ranges file's ``classes``): only those classes are drawn (each from its own
+    stream, so their draws are unchanged)."""
+    m = load_machine(machine)
+    rg = load_ranges(ranges)
+    base = m.scenario
     horizon = float(t_end if t_end is not None else base.time.t_end)
-    n = 2  # active joints of the bundled arm
-    force_axis = "xyz".index(base.trajectory.force.axis)
+    n = m.n
+    window = rg.onset_window
+    extra = {k: v for k, v in rg.nuisance.items() if k not in NUISANCE}
+    run_classes = set(_classes(m, rg, classes))
     points = []
-    for k, cls in enumerate(CLASSES[machine]):
+    for k, cls in enumerate(m.classes):
+        if cls not in run_classes:
+            continue
         rng = np.random.default_rng([seed, k])
+        rng_extra = np.random.default_rng([seed, k, 1]) if extra else None
         for r in range(runs):
-            p: dict[str, Any] = {key: float(rng.uniform(*rg)) for key, rg in NUISANCE.items()}
+            p: dict[str, Any] = {}
+            for key in NUISANCE:  # each consumes its draw, also when fixed
+                spec = rg.nuisance[key]
+                v = float(rng.uniform(*(spec if isinstance(spec, tuple) else NUISANCE[key])))
+                p[key] = v if isinstance(spec, tuple) else float(spec)
+            for key, spec in extra.items():
+                p[key] = float(rng_extra.uniform(*spec)) if isinstance(spec, tuple) \
+                    else float(spec)
             p["noise.seed"] = int(rng.integers(0, 2**31 - 1))
             onset = 0.0 if cls == "enc_at_t0" else round(
-                float(rng.uniform(*ONSET_WINDOW)) * horizon, 4)
+                float(rng.uniform(*window)) * horizon, 4)
             faults: list[dict[str, Any]] = []
             channels: list[int] = []
             sensor = "none"
@@ -185,12 +484,12 @@ def catalogue(machine: str = "case1", runs: int = 20, seed: int = 0,
                     sensor_key]
                 kind = _KINDS[kind_key]
                 f: dict[str, Any] = {"sensor": sensor, "kind": kind, "onset_s": onset}
-                for name, rg in RANGES[cls].items():
-                    f[name] = _draw(rng, rg)
+                for name, spec in rg.ranges[cls].items():
+                    f[name] = _draw(rng, spec) if isinstance(spec, tuple) else float(spec)
                 if sensor == "encoder":
                     ch = int(rng.integers(0, n))
                 elif sensor == "force":
-                    ch = force_axis
+                    ch = m.force_axis
                 else:
                     ch = int(rng.integers(0, n))
                     f["chamber"] = int(rng.integers(1, 3))
@@ -198,11 +497,17 @@ def catalogue(machine: str = "case1", runs: int = 20, seed: int = 0,
                 channels = [ch]
                 faults.append(f)
                 if cls == "enc_two_joints":
-                    other = 1 - ch
+                    if n == 2:
+                        other = 1 - ch
+                    else:  # another active joint, uniformly
+                        other = int(rng.integers(0, n - 1))
+                        other += other >= ch
+                    mag = rg.ranges[cls]["magnitude"]
                     faults.append({"sensor": "encoder", "kind": "step", "channel": other,
-                                   "onset_s": round(float(rng.uniform(*ONSET_WINDOW))
+                                   "onset_s": round(float(rng.uniform(*window))
                                                     * horizon, 4),
-                                   "magnitude": _draw(rng, RANGES[cls]["magnitude"])})
+                                   "magnitude": _draw(rng, mag) if isinstance(mag, tuple)
+                                   else float(mag)})
                     channels = sorted([ch, other])
             p["faults"] = faults
             p["meta.class"] = cls
@@ -214,26 +519,25 @@ def catalogue(machine: str = "case1", runs: int = 20, seed: int = 0,
     return points
 
 
-def bench_spec(machine: str = "case1", runs: int = 20, seed: int = 0,
+def bench_spec(machine="case1", runs: int = 20, seed: int = 0,
                t_end: float | None = None, estimators=None,
                overrides: dict[str, Any] | None = None,
-               classes: list[str] | None = None) -> SweepSpec:
+               classes: list[str] | None = None, ranges=None) -> SweepSpec:
     """The catalogue as a sweep spec (list mode; the estimators as variants:
     `resolve_estimators`). overrides: dot paths set in every point after the draws (e.g.
     ``{"noise.encoder_deg": 0.05, "model_mismatch.mass_scale": 1.0}`` fixes a nuisance
-    axis); classes: only these classes of the machine (their draws are unchanged)."""
+    axis); classes: only these classes of the machine (their draws are unchanged; they
+    replace a ranges file's ``classes``); ranges: a ranges file (`load_ranges`), checked
+    before anything is drawn."""
+    m = load_machine(machine)
+    rg = load_ranges(ranges)
     fixed: dict[str, Any] = {"variants": resolve_estimators(estimators)}
     if t_end is not None:
         fixed["time.t_end"] = float(t_end)
-    points = catalogue(machine, runs, seed, t_end)
-    if classes is not None:
-        unknown = sorted(set(classes) - set(CLASSES[machine]))
-        if unknown:
-            raise ValueError(f"classes: {unknown} not in {machine}'s {CLASSES[machine]}")
-        points = [p for p in points if p["meta.class"] in classes]
+    points = catalogue(m, runs, seed, t_end, rg, classes)
     for p in points:
         p.update(overrides or {})
-    return SweepSpec(base=machine, mode="list", set=fixed, points=points,
+    return SweepSpec(base=m.name, mode="list", set=fixed, points=points,
                      group_by=["meta.class"])
 
 
@@ -259,8 +563,18 @@ def _oracle(r) -> bool:
         else False
 
 
-def score_runs(table, joints: tuple[str, ...] = ("joint2", "joint3")):
+def table_joints(table) -> tuple[str, ...]:
+    """The joint names of a sweep table, in channel order (from its per-joint columns
+    ``joint_rmse_deg_<joint>``, written in the arm's joint order)."""
+    pre = "joint_rmse_deg_"
+    return tuple(c[len(pre):] for c in table.columns if str(c).startswith(pre))
+
+
+def score_runs(table, joints: tuple[str, ...] | None = None):
     """The benchmark's scores, one row per (run, estimator), from a sweep table.
+
+    `joints`: the machine's active joints in channel order (``Machine.joints``; channel
+    ``c`` of a fault is ``joints[c]``); None: read from the table (`table_joints`).
 
     Columns: ``class``, ``estimator``, ``run``, ``oracle`` (the variant reads plant-true
     quantities, `hydroftc.scenario.is_oracle`), ``diverged`` (bool), ``detection_delay_s``
@@ -277,6 +591,8 @@ def score_runs(table, joints: tuple[str, ...] = ("joint2", "joint3")):
     """
     import pandas as pd
 
+    if joints is None:
+        joints = table_joints(table)
     rows = []
     for _, r in table.iterrows():
         cls = r["meta.class"]
@@ -445,23 +761,27 @@ class BenchResult:
     sweep: Any  # SweepResult
 
 
-def bench_faults(out: str | Path, *, machine: str = "case1", runs: int = 20, seed: int = 0,
+def bench_faults(out: str | Path, *, machine="case1", runs: int = 20, seed: int = 0,
                  t_end: float | None = None, estimators=None,
                  workers: int | None = None, pool: str = "threads",
                  dask: str | None = None, log: Callable[[str], None] | None = None,
                  progress: Callable[[int, int, float | None], None] | None = None,
                  overrides: dict[str, Any] | None = None,
-                 classes: list[str] | None = None) -> BenchResult:
+                 classes: list[str] | None = None, ranges=None) -> BenchResult:
     """Run the catalogue (resumable) and write ``scores.parquet``, ``scoreboard.csv``,
     ``scoreboard.md`` and ``heatmap.png`` into `out` next to the sweep's files.
 
-    `estimators`: names (`resolve_estimators`; default `DEFAULT_ESTIMATORS`)."""
+    `machine`: a bundled scenario name or a scenario file (`load_machine`); `estimators`:
+    names (`resolve_estimators`; default `DEFAULT_ESTIMATORS`); `ranges`: a ranges file
+    (`load_ranges`), checked before anything runs."""
     out = Path(out)
-    spec = bench_spec(machine, runs, seed, t_end, estimators, overrides, classes)
+    m = load_machine(machine)
+    rg = load_ranges(ranges)
+    spec = bench_spec(m, runs, seed, t_end, estimators, overrides, classes, rg)
     res = sweep(spec, out, workers=workers, pool=pool, dask=dask, log=log,
                 progress=progress)
     table = res.table
-    scores = score_runs(table)
+    scores = score_runs(table, joints=m.joints)
     if res.points and len(scores):  # from the variants, also for runs without metrics
         from .scenario import is_oracle
 
@@ -472,7 +792,9 @@ def bench_faults(out: str | Path, *, machine: str = "case1", runs: int = 20, see
     md = markdown_table(board)
     scores.to_parquet(out / "scores.parquet", index=False)
     board.to_csv(out / "scoreboard.csv", index=False)
+    label = Path(m.name).stem if Path(m.name).is_absolute() else m.name
+    src = "" if ranges is None else f", ranges {Path(rg.source).name}"
     (out / "scoreboard.md").write_text(
-        f"# Scoreboard: {machine}, {runs} runs per class, seed {seed}\n\n{md}\n")
+        f"# Scoreboard: {label}, {runs} runs per class, seed {seed}{src}\n\n{md}\n")
     heatmap(board, out / "heatmap.png")
     return BenchResult(table, scores, board, md, res)

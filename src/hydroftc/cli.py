@@ -468,8 +468,11 @@ app.add_typer(bench_app, name="bench")
 def bench_faults_cmd(
         out: Path = typer.Option(..., "--out", help="output folder (resumes there)"),
         machine: str = typer.Option("case1", "--machine",
-                                    help="bundled base scenario: case1 (free motion, "
-                                         "encoders) or case2 (contact, force sensor)"),
+                                    help="bundled scenario name (case1, case2, "
+                                         "excavator_free, excavator_contact, six_dof) or "
+                                         "a scenario TOML file: its active joints carry "
+                                         "the faults; contact machines (task mode, wall) "
+                                         "run the force classes"),
         runs: int = typer.Option(20, "--runs", help="runs per fault class"),
         seed: int = typer.Option(0, "--seed", help="seed of the catalogue generator"),
         t_end: float = typer.Option(None, "--t-end", help="horizon of every run, s"),
@@ -487,9 +490,13 @@ def bench_faults_cmd(
                                        help="KEY=VALUE dot path set in every run after the "
                                             "draws, e.g. noise.encoder_deg=0.05 (repeat)"),
         classes: list[str] = typer.Option(None, "--class",
-                                          help="only this fault class (repeat)")):
-    """The sensor-fault catalogue on a bundled machine and its scoreboard (estimator x class)."""
-    from .bench import bench_faults
+                                          help="only this fault class (repeat)"),
+        ranges: Path = typer.Option(None, "--ranges",
+                                    help="TOML file overriding the per-class parameter "
+                                         "ranges, the nuisance axes, the onset window and "
+                                         "the classes (docs/benchmark.md)")):
+    """The sensor-fault catalogue on a machine and its scoreboard (estimator x class)."""
+    from .bench import bench_faults, load_machine, load_ranges
     from .sweeps import SweepSpecError
 
     if runs < 1:
@@ -503,12 +510,14 @@ def bench_faults_cmd(
             overrides[key] = json.loads(val)
         except json.JSONDecodeError:
             overrides[key] = val
-    try:
-        res = bench_faults(out, machine=machine, runs=runs, seed=seed, t_end=t_end,
+    try:  # the machine and the ranges file are checked before anything runs
+        mach = load_machine(machine)
+        rg = load_ranges(ranges) if ranges is not None else None
+        res = bench_faults(out, machine=mach, runs=runs, seed=seed, t_end=t_end,
                            estimators=estimator or None, workers=workers, pool=pool,
                            dask=dask, log=lambda m: typer.echo(m, err=True),
                            overrides=overrides or None,
-                           classes=list(classes) if classes else None)
+                           classes=list(classes) if classes else None, ranges=rg)
     except (SweepSpecError, ScenarioError, ValueError) as err:
         _fail(str(err))
     typer.echo(res.markdown)
