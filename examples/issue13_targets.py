@@ -5,7 +5,18 @@
 Prints a markdown table per class: runs, diverged, fault-estimate and tracking RMS within
 max(0.5 deg, 5 % of the fault's peak), detection in time (abrupt: 20 ms; slow: 1 s after
 the fault exceeds 3 x the detection gate), runs with false alarms, force-fault RMS <= 0.5 N
-and force RMS <= 1.5 N (docs/estimators.md). It reads the point files' metrics only.
+and force RMS <= 1.5 N (docs/estimators.md). It reads the point files only: their metrics
+and their scenario, from which it takes
+
+- the hybrid's encoder gate ``max(6 sd, 0.3 deg)`` with the sd the estimators assume
+  (``estimator_assumptions.encoder_noise_deg``);
+- a gain fault's peak, ``|g|`` times the largest ``|q_d|`` of the faulty joint's reference
+  from the onset to the end (joint mode; in task mode, where the joint path comes from the
+  IK, it falls back to 75 deg, case 1's peak, and says so on stderr).
+
+A slow fault (ramp, drift, at t = 0) that never exceeds 3 x the gate before the end of the
+run has no detection deadline: it is left out of "detected in time" (the column counts the
+runs it applies to).
 """
 
 from __future__ import annotations
@@ -17,31 +28,60 @@ from collections import defaultdict
 
 import numpy as np
 
-GATE_DEG = 0.3  # the hybrid's encoder gate max(6 x 0.05 deg, 0.3 deg)
+K_SIGMA, GATE_MIN_DEG = 6.0, 0.3  # the hybrid's encoder gate max(6 sd, 0.3 deg)
+FALLBACK_PEAK_DEG = 75.0  # case 1's path peak (45 + 30 deg), for task-mode runs
 SLOW = ("enc_ramp", "enc_drift", "enc_at_t0")
 SECOND_SCALE = ("enc_noise", "enc_sinusoid", "enc_stuck")  # flagged within 1 s
 
 
-def fault_peak(cls: str, f: dict, t_end: float) -> float:
-    """The largest |fault| of the run, deg (gain: at the case-1 path's ~75 deg)."""
+def gate_deg(scenario: dict) -> float:
+    """The hybrid's encoder gate for the noise the run's estimators assume, deg."""
+    sd = (scenario.get("estimator_assumptions") or {}).get("encoder_noise_deg", 0.0127)
+    return max(K_SIGMA * sd, GATE_MIN_DEG)
+
+
+_WARNED = []
+
+
+def path_peak_deg(scenario: dict, channel: int, onset: float, t_end: float) -> float:
+    """The largest |q_d| of joint `channel` from `onset` to `t_end`, deg (joint mode)."""
+    from hydroftc.control.trajectories import evaluate, reference_channels
+    from hydroftc.scenario import parse_scenario
+
+    sc = parse_scenario(scenario)
+    if sc.trajectory.mode != "joint":
+        if not _WARNED:
+            _WARNED.append(True)
+            print(f"task mode: gain-fault peak taken as {FALLBACK_PEAK_DEG} deg",
+                  file=sys.stderr)
+        return FALLBACK_PEAK_DEG
+    ts = np.linspace(onset, t_end, 2001)
+    q = evaluate(reference_channels(sc.trajectory)[channel], ts)[:, 0]
+    return float(np.rad2deg(np.max(np.abs(q))))
+
+
+def fault_peak(cls: str, f: dict, t_end: float, scenario: dict | None = None) -> float:
+    """The largest |fault| of the run, deg (gain: |g| times the faulty joint's path peak)."""
     m = abs(f.get("magnitude", 0.0))
     if cls == "enc_drift":
         return m * (t_end - f["onset_s"])
     if cls == "enc_gain":
-        return m * 75.0
+        peak = FALLBACK_PEAK_DEG if scenario is None else path_peak_deg(
+            scenario, f["channel"], f["onset_s"], t_end)
+        return m * peak
     if cls == "enc_noise":
         return 3.0 * m
     return 0.0 if cls == "enc_stuck" else m
 
 
-def time_to_exceed(cls: str, f: dict) -> float | None:
+def time_to_exceed(cls: str, f: dict, gate: float = GATE_MIN_DEG) -> float | None:
     """Seconds after the onset at which the fault exceeds 3 x the gate (None: never)."""
     m = abs(f.get("magnitude", 0.0))
-    lim = 3.0 * GATE_DEG
+    lim = 3.0 * gate
     if cls == "enc_ramp":
         return lim / (m / f["duration_s"]) if m > lim else None
     if cls == "enc_drift":
-        return lim / m
+        return lim / m if m > 0 else None
     return 0.0
 
 
@@ -54,11 +94,12 @@ def _median(values: list) -> str:
 
 
 def class_row(cls: str, runs: list) -> str:
-    """One markdown row for the runs ``[(values, variant metrics, t_end)]`` of a class."""
+    """One markdown row for the runs ``[(values, variant metrics, t_end, scenario)]`` of a
+    class."""
     diverged = false_alarm_runs = 0
     fault_ok, track_ok, fault_rms, track_rms, in_time, delays = [], [], [], [], [], []
     force_fault_ok, force_ok = [], []
-    for values, vm, t_end in runs:
+    for values, vm, t_end, scenario in runs:
         if vm is None or vm["status"] != "ok":
             diverged += 1
             continue
@@ -67,22 +108,27 @@ def class_row(cls: str, runs: list) -> str:
         sensor = faults[0]["sensor"] if faults else None
         if sensor == "encoder":
             chans = [f["channel"] for f in faults]
-            bound = max(0.5, 0.05 * max(fault_peak(cls, f, t_end) for f in faults))
+            bound = max(0.5, 0.05 * max(fault_peak(cls, f, t_end, scenario) for f in faults))
             fe = max(vm["fault_estimate_rmse_deg"][c] for c in chans)
             te = max(x for x in vm["joint_rmse_after_fault_deg"] if x is not None)
             fault_ok.append(fe <= bound)
             track_ok.append(te <= bound)
             fault_rms.append(fe)
             track_rms.append(te)
+            t_ex = time_to_exceed(cls, faults[0], gate_deg(scenario)) if cls in SLOW \
+                else 0.0
             detections = [vm["detection_time_s"][c] for c in chans]
-            if any(x is None for x in detections):
+            missed = any(x is None for x in detections)
+            if not missed:
+                delays.append(max(detections))
+            if t_ex is None or faults[0]["onset_s"] + t_ex > t_end:
+                continue  # a slow fault that never reaches 3 x the gate: no deadline
+            if missed:
                 in_time.append(False)
                 continue
             delay = max(detections)
-            delays.append(delay)
             if cls in SLOW:
-                t_ex = time_to_exceed(cls, faults[0])
-                in_time.append(t_ex is not None and delay <= t_ex + 1.0)
+                in_time.append(delay <= t_ex + 1.0)
             else:
                 in_time.append(delay <= (1.0 if cls in SECOND_SCALE else 0.02))
         elif sensor == "force":
@@ -111,7 +157,8 @@ def main(argv: list[str]) -> int:
             d = json.load(fh)
         m = d["metrics"]
         by_class[d["values"]["meta.class"]].append(
-            (d["values"], m["variants"][estimator] if m else None, m["t_end"] if m else None))
+            (d["values"], m["variants"][estimator] if m else None,
+             m["t_end"] if m else None, d.get("scenario") or {}))
     print("| class | runs | diverged | fault-est RMS ok | tracking ok | median fault-est RMS "
           "| median tracking RMS | detected in time | median delay s | runs with false alarms "
           "| force-fault RMS ok | force RMS ok |")
