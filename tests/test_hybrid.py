@@ -10,6 +10,7 @@ from hydroftc import load_scenario, simulate
 from hydroftc.control.trajectories import evaluate, reference_channels
 from hydroftc.engine.layout import P_HYD, make_work
 from hydroftc.engine.runner import build_setup
+from hydroftc.engine.status import Status
 from hydroftc.estimation import EstimatorInput, get_estimator
 from hydroftc.estimation.hybrid import hybrid_step, make
 from hydroftc.estimation.interface import EstimatorContext, EstimatorOutput
@@ -175,3 +176,54 @@ def test_mass_scale_is_identified_online(drift_run):
     r = replay(sc, ds)
     theta = r["state"].x[-1]  # 1/s - 1 with s = 1.1
     assert abs(theta - (1 / 1.1 - 1)) < 0.02
+
+
+# Issue 13's per-class targets on short case-1 runs (noise 0.05 deg, nominal model): the
+# fault-estimate and tracking RMS after onset + 1 s within max(0.5 deg, 5 % of the fault's
+# peak), no flag on a healthy joint. Strict xfails for what the hybrid misses
+# (docs/estimators.md, issue 13's 20-run scoreboard): sinusoids (1 of 15 runs within the
+# bound), stuck-at (20 of 20 diverge) and a gain fault at the edge of the issue's range,
+# g = 0.05 (0.59 deg RMS over 2-8 s; 19 of 20 drawn gains in +-0.05 pass), so a change
+# that makes them pass must update the docs. An offset from t = 0 runs 10 s, as in the
+# scoreboard: the first seconds separate it from the mass scale (0.87 deg RMS over 1-3 s).
+ENC = {"sensor": "encoder"}
+CLASS_RUNS = {
+    "ramp": ([{**ENC, "channel": 0, "kind": "ramp", "onset_s": 1.0, "magnitude": 4.0,
+               "duration_s": 1.0}], 4.0, 4.0),
+    "at_t0": ([{**ENC, "channel": 1, "kind": "step", "onset_s": 0.0, "magnitude": -3.0}],
+              10.0, 3.0),
+    "two_joints": ([{**ENC, "channel": 0, "kind": "step", "onset_s": 1.0, "magnitude": 3.0},
+                    {**ENC, "channel": 1, "kind": "step", "onset_s": 1.3,
+                     "magnitude": -4.0}], 3.0, 4.0),
+    "intermittent": ([{**ENC, "channel": 1, "kind": "intermittent", "onset_s": 1.0,
+                       "magnitude": 3.0, "period_s": 0.5, "duty": 0.5}], 3.5, 3.0),
+    "gain": ([{**ENC, "channel": 0, "kind": "gain", "onset_s": 1.0, "magnitude": 0.05}],
+             8.0, 0.05 * 75.0),
+    "sinusoid": ([{**ENC, "channel": 1, "kind": "sinusoid", "onset_s": 1.0,
+                   "magnitude": 2.0, "frequency_hz": 1.0}], 4.0, 2.0),
+    "stuck": ([{**ENC, "channel": 0, "kind": "stuck", "onset_s": 1.0}], 3.0, 0.0),
+}
+MISSED = {"sinusoid", "stuck", "gain"}
+
+
+@pytest.mark.slow  # the hybrid kernel (a plug-in set of its own): a whole cold compile
+@pytest.mark.parametrize("cls", [
+    pytest.param(c, marks=pytest.mark.xfail(strict=True, reason="missed class (docs)"))
+    if c in MISSED else c for c in CLASS_RUNS])
+def test_each_encoder_class_within_the_issue_13_bound(cls):
+    faults, t_end, peak = CLASS_RUNS[cls]
+    ds = simulate(_scenario(faults, t_end))
+    d = ds.isel(variant=0)
+    assert int(d.status) == Status.OK, str(d.message.values)
+    t = d.time.values
+    onset = min(f["onset_s"] for f in faults)
+    after = t >= onset + 1.0
+    bound = max(0.5, 0.05 * peak)
+    est_err = np.rad2deg(d.fault_encoder_est.values - d.fault_encoder.values)[after]
+    track = np.rad2deg(d.q.values - d.q_desired.values)[after]
+    faulty = sorted({f["channel"] for f in faults})
+    for j in range(est_err.shape[1]):
+        assert np.sqrt(np.mean(est_err[:, j] ** 2)) <= bound, (cls, j)
+        assert np.sqrt(np.mean(track[:, j] ** 2)) <= bound, (cls, j)
+    for j in set(range(est_err.shape[1])) - set(faulty):
+        assert not (d.fault_detected.values[:, j] > 0.5).any(), (cls, j)
