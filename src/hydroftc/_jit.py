@@ -8,14 +8,14 @@ kernel reports); ``cache=True`` keeps later starts fast.
 the kernel's stages (`hydroftc.engine.kernel`), which only compiled code calls: numba then
 builds no CPython wrapper for them, which is most of the cold compile of a function that
 takes named tuples of arrays (it would unbox and box every array). Measured on the cold
-case-1 compile: 56 s (stages inlined) -> 45 s (real calls) -> 32-38 s (real calls without
-wrappers). Calling a stage from Python raises a TypeError (without the guard it would crash
+case-1 compile with the estimator steps as real calls (the "compile" build below): 45 s
+with wrappers, 32-38 s without; `_save_row` alone 5.1 s -> 1.0 s. Calling a stage from Python raises a TypeError (without the guard it would crash
 the interpreter). Not used for the physics and the estimators' internals: measured, that
 made the compile slower (38 -> 45-50 s), as LLVM then inlines every function that has a
 single caller left and optimises much larger functions.
 
 **Kernel builds** (``HYDROFTC_KERNEL_BUILD``): ``"run"`` (default) inlines the bundled
-estimator steps into ``run_loop`` (numba IR) and optimises at -O3: the fastest loop.
+estimator steps into ``run_loop`` (numba IR) at numba's level (-O3 unless ``NUMBA_OPT``): the fastest loop.
 ``"compile"`` makes those steps real calls (`jit_stage`) and optimises at -O1
 (``kernel_compile``): for work that compiles many kernels and runs each briefly (the test
 suite sets it). Measured on case 1 (2-s runs, min of 3, three alternated rounds on a loaded
@@ -71,7 +71,8 @@ KERNEL_BUILDS = ("run", "compile")
 KERNEL_BUILD = os.environ.get("HYDROFTC_KERNEL_BUILD", "run")
 if KERNEL_BUILD not in KERNEL_BUILDS:
     raise ValueError(f"HYDROFTC_KERNEL_BUILD={KERNEL_BUILD!r}: not one of {KERNEL_BUILDS}")
-KERNEL_OPT = 3 if KERNEL_BUILD == "run" else 1  # LLVM module passes of a kernel compile
+# LLVM level of a kernel's module passes: "run" keeps numba's (NUMBA_OPT, default 3)
+KERNEL_OPT = None if KERNEL_BUILD == "run" else 1
 _opt_lock = threading.Lock()
 
 
@@ -80,7 +81,7 @@ def kernel_compile():
     """Compile (or load from the cache) in here: numba's ``config.OPT`` is ``KERNEL_OPT``
     for the compiles that start inside (module docstring). One thread at a time: numba
     compiles one function at a time anyway."""
-    if KERNEL_OPT == int(config.OPT):
+    if KERNEL_OPT is None or KERNEL_OPT == int(config.OPT):
         yield
         return
     with _opt_lock:
