@@ -85,6 +85,20 @@ class DetectorState(NamedTuple):
     force_flag: np.ndarray  # (1,)
 
 
+def jump_hold_matrices(omega: float, h: float):
+    """The jump-hold observer's matrices at period h: ``Phi, Gam`` (the triple-pole ESO
+    with poles at ``-omega``, exact ZOH) and ``Po, Go`` (the same chain held open: the
+    prediction while a jump is held)."""
+    l1, l2, l3 = 3 * omega, 3 * omega**2, omega**3
+    A = np.array([[-l1, 1.0, 0.0], [-l2, 0.0, 1.0], [-l3, 0.0, 0.0]])
+    B = np.array([[l1, 0.0], [l2, 1.0], [l3, 0.0]])
+    Ao = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+    Bo = np.array([[0.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
+    Phi, Gam = zoh(A, B, h)
+    Po, Go = zoh(Ao, Bo, h)
+    return Phi, Gam, Po, Go
+
+
 def make_detector(g: JumpHoldGains, sigma_enc: float, h: float, n: int,
                   sigma_force: float = 0.0):
     """Parameters and a zero state of the jump-hold observer for n joints at period h.
@@ -93,14 +107,7 @@ def make_detector(g: JumpHoldGains, sigma_enc: float, h: float, n: int,
     encoder gate is ``max(k_sigma sigma_enc, r_min)``, the force flag threshold
     ``max(force_threshold, k_sigma sigma_force)``.
     """
-    w = g.omega
-    l1, l2, l3 = 3 * w, 3 * w**2, w**3
-    A = np.array([[-l1, 1.0, 0.0], [-l2, 0.0, 1.0], [-l3, 0.0, 0.0]])
-    B = np.array([[l1, 0.0], [l2, 1.0], [l3, 0.0]])
-    Ao = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
-    Bo = np.array([[0.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
-    Phi, Gam = zoh(A, B, h)
-    Po, Go = zoh(Ao, Bo, h)
+    Phi, Gam, Po, Go = jump_hold_matrices(g.omega, h)
     params = DetectorParams(Phi, Gam, Po, Go, np.array([g.threshold(sigma_enc)]),
                             np.array([max(g.force_threshold, g.k_sigma * sigma_force)]),
                             np.array([int(g.n_confirm)], dtype=np.int64))

@@ -47,10 +47,10 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import jit
-from .._validate import zoh
 from ..engine.kernel import model_wall_force
 from ..engine.layout import W_FLAG, W_H
 from ..engine.physics import ldl_solve, model_acceleration
+from .detector import jump_hold_matrices
 
 __all__ = ["HybridGains", "HybridParams", "HybridState", "make_hybrid", "hybrid_step",
            "make"]
@@ -150,14 +150,7 @@ class HybridState(NamedTuple):
 def make_hybrid(g: HybridGains, n: int, h: float, sigma_enc: float, sigma_force: float = 0.0,
                 kf2: np.ndarray | None = None):
     """Parameters and a fresh state for n joints at control period h."""
-    w = g.omega
-    l1, l2, l3 = 3 * w, 3 * w**2, w**3
-    A = np.array([[-l1, 1.0, 0.0], [-l2, 0.0, 1.0], [-l3, 0.0, 0.0]])
-    B = np.array([[l1, 0.0], [l2, 1.0], [l3, 0.0]])
-    Ao = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
-    Bo = np.array([[0.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
-    Phi, Gam = zoh(A, B, h)
-    Po, Go = zoh(Ao, Bo, h)
+    Phi, Gam, Po, Go = jump_hold_matrices(g.omega, h)
     D = max(1, int(round(g.block_s / h)))
     sig = max(sigma_enc, 1e-6)
     sc = np.zeros(26)
@@ -225,6 +218,21 @@ def _dyn(p_m, wm, q, qd, x3, f, theta, a, phi, tmp):
         phi[i] = a[i] + tmp[i]
         a[i] = a[i] + theta * phi[i]
     return True
+
+
+@jit
+def _gain(Pm, hrow, g, r):
+    """``g = P h^T`` into g; returns the innovation variance ``s = h P h^T + r``."""
+    N = g.shape[0]
+    s = r
+    for i in range(N):
+        v = 0.0
+        for m in range(N):
+            v += Pm[i, m] * hrow[m]
+        g[i] = v
+    for m in range(N):
+        s += hrow[m] * g[m]
+    return s
 
 
 @jit
@@ -367,15 +375,7 @@ def _ekf_block(P_, S, p_m, wm):
         if S.noisy[j] != 0.0 or S.erratic[j] != 0.0:
             # unmodelled reading (extra noise, oscillation): no credit for averaging
             rj = max(S.var[j], S.ve[j], P_.sc[SC_R0])
-        # g = P h^T, s = h P h^T + r
-        s = rj
-        for r in range(N):
-            v = 0.0
-            for m in range(N):
-                v += Pm[r, m] * S.hrow[m]
-            S.g[r] = v
-        for m in range(N):
-            s += S.hrow[m] * S.g[m]
+        s = _gain(Pm, S.hrow, S.g, rj)
         # change test: a windowed mean of the normalised innovation far from zero means
         # the fault model (slow offset and rate) no longer fits: open up the fault states
         S.cus[j] += P_.sc[SC_LAMC] * (nu / np.sqrt(s) - S.cus[j])
@@ -383,14 +383,7 @@ def _ekf_block(P_, S, p_m, wm):
             S.cus[j] = 0.0
             Pm[3 * n + j, 3 * n + j] += P_.sc[SC_BR]
             Pm[2 * n + j, 2 * n + j] += P_.sc[SC_BF]
-            s = rj
-            for r in range(N):
-                v = 0.0
-                for m in range(N):
-                    v += Pm[r, m] * S.hrow[m]
-                S.g[r] = v
-            for m in range(N):
-                s += S.hrow[m] * S.g[m]
+            s = _gain(Pm, S.hrow, S.g, rj)
         if frozen:
             # the fault states and theta are held ("consider" states, Schmidt) while a
             # channel is unreliable: gain K = g / s with those rows 0, Joseph form
