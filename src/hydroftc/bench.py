@@ -217,10 +217,6 @@ def load_machine(machine) -> Machine:
                    classes=machine_classes(joints, contact))
 
 
-def _machine(machine: str):
-    return load_machine(machine).scenario
-
-
 # -------------------------------------------------------------- ranges files (TOML)
 
 #: The parameters a class's fault kind takes (what a ranges file may set per class).
