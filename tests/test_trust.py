@@ -117,9 +117,11 @@ def test_only_the_sensor_plant_check_and_save_stages_touch_the_plant():
     plant_names = {"buf.x", "buf.pw", "inp.arm", "inp.hyd", "inp.env", "inp.faults",
                    "buf.fault_state", "buf.fp", "f1", "f2", "x", "pw",
                    # issue 10: plant parameters and work of the engine, the sensors' view
-                   "inp.p", "buf.wp", "inp.sense", "buf.sense", "wp"}
+                   "inp.p", "buf.wp", "inp.sense", "buf.sense", "wp",
+                   # run_loop's names for them (taken out of inp and buf by _plant_views)
+                   "p_plant", "sense_in", "sense_buf"}
     allowed_funcs = {"_sense", "_plant_outputs", "_check_state", "_save_row",
-                     "_oracle_state", "_plant_step"}
+                     "_oracle_state", "_plant_step", "_plant_views"}
     allowed_calls = allowed_funcs
     funcs = {f.name: f for f in tree.body if isinstance(f, ast.FunctionDef)}
     assert allowed_funcs <= set(funcs)
@@ -143,7 +145,8 @@ def test_only_the_sensor_plant_check_and_save_stages_touch_the_plant():
                 continue
             # the bare names f1, f2, x, pw are plant truth only where they are assigned
             # from it; `buf.x` etc. are always plant truth
-            if key in plant_names and not (key in {"f1", "f2", "x", "pw", "wp"}
+            if key in plant_names and not (key in {"f1", "f2", "x", "pw", "wp", "p_plant",
+                                                   "sense_in", "sense_buf"}
                                            and isinstance(sub.ctx, ast.Store)):
                 offending.append((name, sub.lineno, key))
     assert not offending, offending

@@ -69,7 +69,7 @@ from hydroftc.control.trajectories import nb_eval
 from hydroftc.engine import physics as _physics
 from hydroftc.engine import signals as S
 from hydroftc.engine.layout import P_HYD, P_WALL, W_F, W_FLAG, W_H, W_J, W_M, W_X
-from hydroftc.engine.physics import _saturate, geometry, valve_x3_rate, x3_terms
+from hydroftc.engine.physics import geometry, valve_command, x3_drift, x3_terms
 from hydroftc.engine.status import Status
 from hydroftc.estimation.detector import nb_detector_step, nb_jump_hold_step
 from hydroftc.estimation.ekf import nb_ekf_begin, nb_ekf_step
@@ -77,7 +77,7 @@ from hydroftc.estimation.eso import nb_eso_step, nb_leakage_step
 from hydroftc.estimation.levant import nb_levant_step_gains
 from hydroftc.faults import nb_fault_values, nb_normal, nb_reading_fault
 from hydroftc.model.environment import E_KE, E_NX, E_NY, E_NZ, E_OFFSET, E_ON
-from hydroftc.model.hydraulics import H_A1, H_A2, H_PMAX, H_PMIN, H_QMAX, H_QMIN, H_UMAX, N_H
+from hydroftc.model.hydraulics import H_A1, H_A2, H_PMAX, H_PMIN, H_QMAX, H_QMIN, N_H
 
 # ---- generic physics (a generated kernel replaces this block with its own functions) ----
 bias = _physics.bias
@@ -735,7 +735,7 @@ def _inner_controller(p_m, wm, fb, cfg, st, h, first, sig, ax, mem, scr, pm, zl,
             - fb[j, FB_ETA1] * np.tanh(s1v[j] / st[R_DELTA])
         for k in range(3):
             tau_d -= wm[oj + k * n + j] * F_c[k]
-        _, dxdq = geometry(p_m, j, q_c[j])
+        f_j, dxdq, psi1, psi2 = x3_drift(p_m, j, q_c[j], qd_c[j])
         x3d = tau_d / dxdq
         if first:
             x3d_prev[j] = x3d
@@ -754,14 +754,13 @@ def _inner_controller(p_m, wm, fb, cfg, st, h, first, sig, ax, mem, scr, pm, zl,
         sig[SIG_S2, j] = s2
         p1 = pm[j]  # the valve terms (31) use the pressure sensors
         p2 = pm[n + j]
-        f_j, _, _, _ = x3_terms(p_m, j, q_c[j], qd_c[j], p1, p2, 1.0)
         num = -f_j + zl[j, 1] + x3d_dot[j] - fb[j, FB_K2] * s2 \
             - fb[j, FB_ETA2] * nb_sign(s2) - dxdq * s1v[j]
-        _, g_j, _, _ = x3_terms(p_m, j, q_c[j], qd_c[j], p1, p2, num)
-        u[j] = _saturate(num / g_j if g_j > 0.0 else 0.0, _hyd(p_m, j, H_UMAX))
+        # u = sat(num / g) (31), and g u for the leakage ESO, which predicts over the
+        # coming step with the input just chosen
+        u[j], gu = valve_command(p_m, j, num, psi1, psi2, p1, p2)
         delta_hat[j] += -fb[j, FB_GAMMA] * s1v[j] * h  # (29), per-joint gain
-        # leakage ESO predicts over the coming step with the input just chosen
-        fgu[j] = f_j + valve_x3_rate(p_m, j, q_c[j], u[j], p1, p2)
+        fgu[j] = f_j + gu
 
 
 @jit_stage
@@ -800,18 +799,14 @@ def _check_state(p, wp, x, status, t_fail, step, dt):
 
 
 @jit_stage
-def _save_row(inp, buf, row, mode):
-    """Write output row `row`: the plant state at this step and the controller's signals
-    of the last control step (true quantities are recorded here, never fed back)."""
-    x = buf.x
-    out = buf.out
-    sig = buf.sig
-    ax = buf.ax
-    eout = buf.est_out
-    n = buf.u.shape[0]
-    b = inp.sig_off
-    p = inp.p
-    X, F = _plant_outputs(inp.sense, buf.sense, x)
+def _save_row(sense_in, sense_buf, b, sig, ax, eout, u, mem, zl, out, row, mode):
+    """Write output row `row` of ``out`` (columns at the offsets ``b``, `signals`): the
+    plant state at this step (``sense_buf.x``) and the controller's signals of the last
+    control step (true quantities are recorded here, never fed back)."""
+    x = sense_buf.x
+    p = sense_in.p
+    n = u.shape[0]
+    X, F = _plant_outputs(sense_in, sense_buf, x)
     for j in range(n):
         out[row, b[S.S_Q] + j] = x[j]
         out[row, b[S.S_QM] + j] = sig[SIG_Y, j]
@@ -826,17 +821,17 @@ def _save_row(inp, buf, row, mode):
         out[row, b[S.S_DET] + j] = eout.flag[j]
         out[row, b[S.S_P1] + j] = x[2 * n + j]
         out[row, b[S.S_P2] + j] = x[3 * n + j]
-        out[row, b[S.S_P1M] + j] = buf.pm[j]
-        out[row, b[S.S_P2M] + j] = buf.pm[n + j]
-        out[row, b[S.S_U] + j] = buf.u[j]
+        out[row, b[S.S_P1M] + j] = sense_buf.pm[j]
+        out[row, b[S.S_P2M] + j] = sense_buf.pm[n + j]
+        out[row, b[S.S_U] + j] = u[j]
         out[row, b[S.S_X3] + j] = sig[SIG_X3M, j]
         out[row, b[S.S_X3D] + j] = sig[SIG_X3D, j]
         out[row, b[S.S_S1] + j] = sig[SIG_S1, j]
         out[row, b[S.S_S2] + j] = sig[SIG_S2, j]
-        out[row, b[S.S_DH] + j] = buf.mem[MEM_DELTA_HAT, j]
+        out[row, b[S.S_DH] + j] = mem[MEM_DELTA_HAT, j]
         _, _, xl, _ = x3_terms(p, j, x[j], x[n + j], x[2 * n + j], x[3 * n + j], 1.0)
         out[row, b[S.S_LEAK] + j] = xl
-        out[row, b[S.S_LEAKE] + j] = buf.zl[j, 1]
+        out[row, b[S.S_LEAKE] + j] = zl[j, 1]
     zf2 = eout.f2
     for k in range(3):
         out[row, b[S.S_F] + k] = F[k]
@@ -869,15 +864,26 @@ def _fail(status, t_fail, code, step, t):
     t_fail[0] = t
 
 
+@jit_stage
+def _plant_views(inp, buf):
+    """The plant's side of the loop, taken out of `inp` and `buf` once: its parameters and
+    work, its state, and the sensors' views (only the sense, plant-step, check, save and
+    oracle stages get them)."""
+    return inp.p, buf.wp, buf.x, inp.sense, buf.sense
+
+
 @jit
 def run_loop(inp, buf, step0, step1, row0):
     """Run plant steps ``step0 <= step < step1`` of ``config[C_STEPS]``; returns rows saved.
 
     All loop state lives in `buf` (and noise depends on the step index only), so a run can
-    be split into chunks (progress reporting) without changing a single sample. The fields
-    of `inp` and `buf` are read once here and the stages get arrays (or the small tuples
-    of the estimators): passing a named tuple to a compiled call costs a reference-count
-    pair per array in it.
+    be split into chunks (progress reporting) without changing a single sample. Every
+    field of `inp` and `buf` is read here, before the loop, and the stages get arrays (or
+    the small tuples of the estimators and the sensors): passing a named tuple to a
+    compiled call costs a reference-count pair per array in it, and a named tuple alive in
+    the loop would be released, array by array, on every way out of it. The loop has two
+    ways out (a failure, the end), so that clean-up code is written twice, not once per
+    failure check: numba's IR of this function, and LLVM's time on it, grow with both.
     """
     cfg = inp.config
     st = inp.settings
@@ -899,6 +905,7 @@ def run_loop(inp, buf, step0, step1, row0):
     fb = inp.fb
     imp = inp.imp
     line_gains = inp.levant_line_gains
+    sig_off = inp.sig_off
     # loop state
     u = buf.u
     zl = buf.zl
@@ -908,7 +915,11 @@ def run_loop(inp, buf, step0, step1, row0):
     einp = buf.est_in
     eout = buf.est_out
     f2_hat = eout.f2
+    v0 = einp.v0
+    oracle_q = einp.oracle_q
+    oracle_qd = einp.oracle_qd
     mem = buf.mem
+    q_ref = mem[MEM_Q_REF]
     # signals of the last control step, scratch and work
     pm = buf.pm
     sig = buf.sig
@@ -920,13 +931,18 @@ def run_loop(inp, buf, step0, step1, row0):
     ik_L = buf.ik_L
     status = buf.status
     t_fail = buf.t_fail
-    n_rows = buf.out.shape[0]
+    out = buf.out
+    n_rows = out.shape[0]
     y = sig[SIG_Y]
     qd_m = sig[SIG_QD_M]
     x3m = sig[SIG_X3M]
+    f1 = sig[SIG_F1]
     fm = ax[AX_FM]
+    f2 = ax[AX_F2]
     q_c = scr[SCR_Q_C]
     qd_c = scr[SCR_QD_C]
+    fgu = scr[SCR_FGU]
+    p_plant, wp, x, sense_in, sense_buf = _plant_views(inp, buf)
     row = row0
     for step in range(step0, min(step1, n_steps + 1)):
         first = step == 0
@@ -934,15 +950,14 @@ def run_loop(inp, buf, step0, step1, row0):
         if step % ctrl_every == 0:
             # ---- references and sensors ----------------------------------------------
             fd_on = _references(traj, traj_counts, mode, t, sig, ax)
-            _sense(inp.sense, buf.sense, step // ctrl_every, t, h, fd_on, y, fm,
-                   sig[SIG_F1], ax[AX_F2])
+            _sense(sense_in, sense_buf, step // ctrl_every, t, h, fd_on, y, fm, f1, f2)
             _actuator_states(p_m, pm, x3m)
             if first:
-                _start_loop(mode, sig, lev, zl, mem[MEM_Q_REF], einp.v0)
+                _start_loop(mode, sig, lev, zl, q_ref, v0)
             # ---- estimate (the variant's estimator; plant truth only for oracles) -------
             _levant(lev, y, h, line_gains, qd_m)
             if oracle:
-                _oracle_state(buf.x, einp.oracle_q, einp.oracle_qd)
+                _oracle_state(x, oracle_q, oracle_qd)
             kc = step // ctrl_every
             # ---- estimator dispatch (a generated kernel replaces this block for its set) ----
             # one branch per estimator of the set (static tuple indices): the call gets only
@@ -959,29 +974,28 @@ def run_loop(inp, buf, step0, step1, row0):
             else:
                 code = ST_ESTIMATOR
             # ---- end of estimator dispatch ----
-            if code != ST_OK:
-                _fail(status, t_fail, code, step, t)
-                break
-            # ---- reconfigure ------------------------------------------------------------
-            _reconfigure(cfg, sig, ax, f2_hat, q_c, qd_c)
-            # ---- outer loop (task mode) --------------------------------------------------
-            if mode == MODE_TASK:
-                code = _outer_loop(imp, imp_st, p_m, wm, cfg, st, h, sig, ax, mem, scr, scr3,
-                                   ik_A, ik_L)
-                if code != ST_OK:
-                    _fail(status, t_fail, code, step, t)
-                    break
+            # ---- reconfigure, outer loop (task mode) -------------------------------------
+            if code == ST_OK:
+                _reconfigure(cfg, sig, ax, f2_hat, q_c, qd_c)
+                if mode == MODE_TASK:
+                    code = _outer_loop(imp, imp_st, p_m, wm, cfg, st, h, sig, ax, mem, scr,
+                                       scr3, ik_A, ik_L)
             # ---- inner controller and the leakage ESO ------------------------------------
-            _inner_controller(p_m, wm, fb, cfg, st, h, first, sig, ax, mem, scr, pm, zl, u)
-            nb_leakage_step(eso, zl, x3m, scr[SCR_FGU])
-        # ---- save, plant step, check ---------------------------------------------------
-        if step % save_every == 0 and row < n_rows:
-            _save_row(inp, buf, row, mode)
-            row += 1
-        if step == n_steps:
-            break
-        _plant_step(inp.p, buf.wp, buf.x, u, dt)
-        _check_state(inp.p, buf.wp, buf.x, status, t_fail, step, dt)
+            if code == ST_OK:
+                _inner_controller(p_m, wm, fb, cfg, st, h, first, sig, ax, mem, scr, pm, zl,
+                                  u)
+                nb_leakage_step(eso, zl, x3m, fgu)
+            else:
+                _fail(status, t_fail, code, step, t)
+        # ---- save, plant step, check (none after a failed control step) -----------------
+        if status[STATUS_CODE] == ST_OK:
+            if step % save_every == 0 and row < n_rows:
+                _save_row(sense_in, sense_buf, sig_off, sig, ax, eout, u, mem, zl, out, row,
+                          mode)
+                row += 1
+            if step < n_steps:  # the last step saves the final state only
+                _plant_step(p_plant, wp, x, u, dt)
+                _check_state(p_plant, wp, x, status, t_fail, step, dt)
         if status[STATUS_CODE] != ST_OK:
             break
     return row

@@ -112,7 +112,8 @@ from .layout import (
 __all__ = [
     "BRANCHING_PRIMITIVES", "kinematics", "fk", "jacobian", "jacobian_dot_qd", "rnea", "bias", "gravity",
     "passivity_torque", "mass_matrix", "ldl_factor", "ldl_solve", "geometry", "valve_flows",
-    "chamber_rates", "actuator_torque", "x3_terms", "valve_x3_rate", "wall_force",
+    "chamber_rates", "actuator_torque", "x3_drift", "x3_terms", "valve_x3_rate", "valve_command",
+    "wall_force",
     "plant_outputs", "plant_rhs", "rk4_step", "controller_terms", "model_acceleration",
 ]
 
@@ -630,7 +631,7 @@ def valve_flows(p, i, u, p1, p2):
     """
     oh = int(p[P_HYD]) + i * N_H
     xv = p[oh + H_KV] * _saturate(u, p[oh + H_UMAX])
-    k = p[oh + H_CD] * p[oh + H_W] * np.sqrt(2.0 / p[oh + H_RHO]) * xv
+    k = _orifice_factor(p, oh) * xv
     lam = p[oh + H_DPLAM]
     ps = p[oh + H_PS]
     pt = p[oh + H_PT]
@@ -667,11 +668,10 @@ def actuator_torque(p, i, q, p1, p2):
 
 
 @jit
-def x3_terms(p, i, q, qd, p1, p2, direction):
-    """Terms of ``x3' = f + g u - x_l`` (10) for joint i; returns (f, g, x_l, psi).
-
-    g is evaluated for the spool direction ``sign(u) = direction`` (>= 0: side 1 on supply).
-    """
+def x3_drift(p, i, q, qd):
+    """Model terms of ``x3' = f + g u - x_l`` (10) for joint i that do not depend on the valve:
+    returns ``(f, dx_a/dq, psi1, psi2)``, ``psi_k = beta A_k / V_k`` (1/m^3 x N/m^2 per m^3/s
+    of flow) and ``f = -(A1 psi1 + A2 psi2) (dx_a/dq) qd``."""
     oh = int(p[P_HYD]) + i * N_H
     xa, dxdq = geometry(p, i, q)
     a1 = p[oh + H_A1]
@@ -680,7 +680,24 @@ def x3_terms(p, i, q, qd, p1, p2, direction):
     psi1 = beta * a1 / (p[oh + H_V10] + a1 * xa)
     psi2 = beta * a2 / (p[oh + H_V20] - a2 * xa)
     f = -(a1 * psi1 + a2 * psi2) * dxdq * qd
-    k = p[oh + H_CD] * p[oh + H_W] * np.sqrt(2.0 / p[oh + H_RHO]) * p[oh + H_KV]
+    return f, dxdq, psi1, psi2
+
+
+@jit
+def _orifice_factor(p, oh):
+    """``C_d w sqrt(2 / rho)`` of the valve flows (7) of the actuator row at ``oh``."""
+    return p[oh + H_CD] * p[oh + H_W] * np.sqrt(2.0 / p[oh + H_RHO])
+
+
+@jit
+def x3_terms(p, i, q, qd, p1, p2, direction):
+    """Terms of ``x3' = f + g u - x_l`` (10) for joint i; returns (f, g, x_l, psi).
+
+    g is evaluated for the spool direction ``sign(u) = direction`` (>= 0: side 1 on supply).
+    """
+    oh = int(p[P_HYD]) + i * N_H
+    f, _, psi1, psi2 = x3_drift(p, i, q, qd)
+    k = _orifice_factor(p, oh) * p[oh + H_KV]
     lam = p[oh + H_DPLAM]
     ps = p[oh + H_PS]
     pt = p[oh + H_PT]
@@ -694,14 +711,34 @@ def x3_terms(p, i, q, qd, p1, p2, direction):
 @jit
 def valve_x3_rate(p, i, q, u, p1, p2):
     """The valve part ``g u = psi1 Q1 + psi2 Q2`` of ``x3'`` (10), with the flows (7)."""
-    oh = int(p[P_HYD]) + i * N_H
-    xa, _ = geometry(p, i, q)
-    a1 = p[oh + H_A1]
-    a2 = p[oh + H_A2]
-    psi1 = p[oh + H_BETA] * a1 / (p[oh + H_V10] + a1 * xa)
-    psi2 = p[oh + H_BETA] * a2 / (p[oh + H_V20] - a2 * xa)
+    _, _, psi1, psi2 = x3_drift(p, i, q, 0.0)
     q1, q2 = valve_flows(p, i, u, p1, p2)
     return psi1 * q1 + psi2 * q2
+
+
+@jit
+def valve_command(p, i, num, psi1, psi2, p1, p2):
+    """The valve input of (31), ``u = sat(num / g)`` (0 where ``g <= 0``), and the valve
+    part ``psi1 Q1 + psi2 Q2`` of ``x3'`` (10) that u gives; returns ``(u, rate)``.
+
+    ``num`` is the numerator of (31); psi1, psi2 from `x3_drift`. The same arithmetic as
+    `x3_terms` (g for the direction ``sign(num)``), `_saturate` and `valve_x3_rate`, with
+    the orifice factor and the pressure roots computed once: the roots that g selects are
+    those the flows select, since ``sign(u) = sign(num)`` (where u = 0 the flows are 0
+    whichever root is taken).
+    """
+    oh = int(p[P_HYD]) + i * N_H
+    c = _orifice_factor(p, oh)
+    lam = p[oh + H_DPLAM]
+    ps = p[oh + H_PS]
+    pt = p[oh + H_PT]
+    r1 = _root_select_ge(num, ps - p1, p1 - pt, lam)
+    r2 = _root_select_ge(num, p2 - pt, ps - p2, lam)
+    g = c * p[oh + H_KV] * (psi1 * r1 + psi2 * r2)
+    umax = p[oh + H_UMAX]
+    u = _saturate(num / g if g > 0.0 else 0.0, umax)
+    k = c * (p[oh + H_KV] * _saturate(u, umax))
+    return u, psi1 * (k * r1) + psi2 * (k * r2)
 
 
 # ---- wall, eq. (1) -------------------------------------------------------------------------
