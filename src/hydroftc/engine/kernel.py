@@ -881,9 +881,10 @@ def run_loop(inp, buf, step0, step1, row0):
     field of `inp` and `buf` is read here, before the loop, and the stages get arrays (or
     the small tuples of the estimators and the sensors): passing a named tuple to a
     compiled call costs a reference-count pair per array in it, and a named tuple alive in
-    the loop would be released, array by array, on every way out of it. The loop has two
-    ways out (a failure, the end), so that clean-up code is written twice, not once per
-    failure check: numba's IR of this function, and LLVM's time on it, grow with both.
+    the loop is released, array by array, on each of the loop's ways out: numba's IR of
+    this function was 6.7 MB with `inp` and `buf` alive in the loop, 5.0 MB without, and
+    LLVM's function passes on it 6.5 s and 1.4 s (`compile` build). One way out instead
+    of four gave 4.1 MB, but the loop ran 5-10 % slower (docs/performance.md).
     """
     cfg = inp.config
     st = inp.settings
@@ -974,28 +975,29 @@ def run_loop(inp, buf, step0, step1, row0):
             else:
                 code = ST_ESTIMATOR
             # ---- end of estimator dispatch ----
-            # ---- reconfigure, outer loop (task mode) -------------------------------------
-            if code == ST_OK:
-                _reconfigure(cfg, sig, ax, f2_hat, q_c, qd_c)
-                if mode == MODE_TASK:
-                    code = _outer_loop(imp, imp_st, p_m, wm, cfg, st, h, sig, ax, mem, scr,
-                                       scr3, ik_A, ik_L)
-            # ---- inner controller and the leakage ESO ------------------------------------
-            if code == ST_OK:
-                _inner_controller(p_m, wm, fb, cfg, st, h, first, sig, ax, mem, scr, pm, zl,
-                                  u)
-                nb_leakage_step(eso, zl, x3m, fgu)
-            else:
+            if code != ST_OK:
                 _fail(status, t_fail, code, step, t)
-        # ---- save, plant step, check (none after a failed control step) -----------------
-        if status[STATUS_CODE] == ST_OK:
-            if step % save_every == 0 and row < n_rows:
-                _save_row(sense_in, sense_buf, sig_off, sig, ax, eout, u, mem, zl, out, row,
-                          mode)
-                row += 1
-            if step < n_steps:  # the last step saves the final state only
-                _plant_step(p_plant, wp, x, u, dt)
-                _check_state(p_plant, wp, x, status, t_fail, step, dt)
+                break
+            # ---- reconfigure ------------------------------------------------------------
+            _reconfigure(cfg, sig, ax, f2_hat, q_c, qd_c)
+            # ---- outer loop (task mode) --------------------------------------------------
+            if mode == MODE_TASK:
+                code = _outer_loop(imp, imp_st, p_m, wm, cfg, st, h, sig, ax, mem, scr, scr3,
+                                   ik_A, ik_L)
+                if code != ST_OK:
+                    _fail(status, t_fail, code, step, t)
+                    break
+            # ---- inner controller and the leakage ESO ------------------------------------
+            _inner_controller(p_m, wm, fb, cfg, st, h, first, sig, ax, mem, scr, pm, zl, u)
+            nb_leakage_step(eso, zl, x3m, fgu)
+        # ---- save, plant step, check ---------------------------------------------------
+        if step % save_every == 0 and row < n_rows:
+            _save_row(sense_in, sense_buf, sig_off, sig, ax, eout, u, mem, zl, out, row, mode)
+            row += 1
+        if step == n_steps:
+            break
+        _plant_step(p_plant, wp, x, u, dt)
+        _check_state(p_plant, wp, x, status, t_fail, step, dt)
         if status[STATUS_CODE] != ST_OK:
             break
     return row
