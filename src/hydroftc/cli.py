@@ -1,5 +1,5 @@
 """The ``hydroftc`` command (contract in ARCHITECTURE.md): list, run, analyze, report, schema,
-sweep, bench.
+sweep, bench, cache.
 
 Exit codes: 0 success; 2 invalid input (one line naming the field, no traceback);
 3 a run diverged (recorded in metrics.json, results kept); 130 interrupted (Ctrl-C: the
@@ -522,6 +522,93 @@ def bench_faults_cmd(
         _fail(str(err))
     typer.echo(res.markdown)
     typer.echo(f"scoreboard in {out}/scoreboard.csv, heatmap in {out}/heatmap.png")
+
+
+cache_app = typer.Typer(no_args_is_help=True,
+                        help="The cache of generated modules and their numba code "
+                             "($HYDROFTC_CACHE/engine, default ~/.cache/hydroftc/engine).")
+app.add_typer(cache_app, name="cache")
+
+
+def _when(t: float) -> str:
+    stamp = time.strftime("%Y-%m-%d %H:%M", time.localtime(t))
+    return f"{stamp} ({(time.time() - t) / 86400:.1f} days ago)"
+
+
+def _cache_summary():
+    """One line: the folder, its modules and their size; returns the modules (LRU first)."""
+    from .engine.cache import cache_dir, cached_modules
+    from .outputs import _human_bytes
+
+    mods = cached_modules()
+    with_py = sum(m.py is not None for m in mods)
+    line = f"{cache_dir()}: {with_py} modules, {_human_bytes(sum(m.size for m in mods))}"
+    if len(mods) > with_py:
+        line += f" (and numba files of {len(mods) - with_py} modules without their .py)"
+    typer.echo(line)
+    return mods
+
+
+def _cache_remove(remove, dry_run: bool) -> None:
+    """Run ``remove(dry_run)`` (`prune_cache` or `clear_cache`): one line per module it
+    removes (name, size, last use), a total, then the folder after."""
+    from .engine.cache import cached_modules
+    from .outputs import _human_bytes
+
+    before = {m.name: m for m in cached_modules()}
+    try:
+        paths = remove(dry_run)
+    except OSError as err:
+        _fail(f"cache: {err}")
+    names = {p.name.partition(".")[0] for p in paths if not p.name.startswith(".")}
+    gone = sorted((before[n] for n in names & set(before)), key=lambda m: m.last_use)
+    for m in gone:
+        typer.echo(f"{m.name}\t{_human_bytes(m.size)}\tlast used {_when(m.last_use)}")
+    tmp = sum(p.name.startswith(".") for p in paths)
+    typer.echo(f"{'would remove' if dry_run else 'removed'} {len(gone)} modules "
+               f"({_human_bytes(sum(m.size for m in gone))}, {len(paths) - tmp} files)"
+               + (f" and {tmp} stale temporary files" if tmp else ""))
+    _cache_summary()
+
+
+@cache_app.command("info")
+def cache_info_cmd():
+    """The cache folder, its modules, their total size (numba's files included) and their
+    last uses."""
+    mods = _cache_summary()
+    if mods:
+        typer.echo(f"least recently used: {_when(mods[0].last_use)}")
+        typer.echo(f"most recently used: {_when(mods[-1].last_use)}")
+
+
+@cache_app.command("prune")
+def cache_prune_cmd(
+        max_age_days: float = typer.Option(30.0, "--max-age-days",
+                                           help="remove the modules not used for this many "
+                                                "days"),
+        max_gb: float = typer.Option(2.0, "--max-gb",
+                                     help="then the least recently used ones while the "
+                                          "folder exceeds this size, GiB"),
+        dry_run: bool = typer.Option(False, "--dry-run",
+                                     help="list what would go, remove nothing")):
+    """Remove old generated modules with their numba files (done automatically, with the
+    defaults, when a new module is written; HYDROFTC_CACHE_PRUNE=0 turns that off)."""
+    from .engine.cache import prune_cache
+
+    for opt, v in (("--max-age-days", max_age_days), ("--max-gb", max_gb)):
+        if not (np.isfinite(v) and v >= 0):
+            _fail(f"{opt}: must be finite and >= 0, got {v:g}")
+    _cache_remove(lambda dry: prune_cache(max_age_days, int(max_gb * 2**30), dry), dry_run)
+
+
+@cache_app.command("clear")
+def cache_clear_cmd(dry_run: bool = typer.Option(False, "--dry-run",
+                                                 help="list what would go, remove nothing")):
+    """Remove every generated module and its numba files (rebuilt on use: a compile of
+    about a minute per arm structure)."""
+    from .engine.cache import clear_cache
+
+    _cache_remove(clear_cache, dry_run)
 
 
 if __name__ == "__main__":
