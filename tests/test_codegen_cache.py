@@ -1,0 +1,240 @@
+"""The cache of generated modules (hydroftc.engine.cache): use records, pruning by age and
+by size (least recently used first), the automatic prune, the ``hydroftc cache`` commands.
+Fake modules and numba files in a temporary HYDROFTC_CACHE: nothing is compiled."""
+
+import os
+import sys
+import time
+import types
+
+import pytest
+from typer.testing import CliRunner
+
+from hydroftc.cli import app
+from hydroftc.engine import cache, codegen
+
+DAY = 86400.0
+
+
+@pytest.fixture
+def folder(tmp_path, monkeypatch):
+    monkeypatch.setenv("HYDROFTC_CACHE", str(tmp_path))
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setenv("HYDROFTC_CACHE_PRUNE", "1")
+    monkeypatch.setattr(cache, "_auto_pruned", False)
+    d = tmp_path / "engine"
+    (d / "__pycache__").mkdir(parents=True)
+    return d
+
+
+def name(i: int, kind: str = "gen") -> str:
+    return f"hydroftc_{kind}_{i:020x}"
+
+
+def fake_module(folder, modname, days_ago, py_bytes=100, cache_bytes=(200, 300),
+                cache_folder=None):
+    """``<modname>.py`` last used ``days_ago`` days ago and numba-like cache files of it;
+    returns every path made (the .py first)."""
+    t = time.time() - days_ago * DAY
+    py = folder / f"{modname}.py"
+    py.write_bytes(b"#" * py_bytes)
+    paths = [py]
+    where = folder / "__pycache__" if cache_folder is None else cache_folder
+    for k, size in enumerate(cache_bytes):
+        ext = "nbi" if k == 0 else f"{k}.nbc"
+        f = where / f"{modname}.run_loop-{873 + k}.py311.{ext}"
+        f.write_bytes(b"x" * size)
+        paths.append(f)
+    for p in paths:
+        os.utime(p, (t, t))
+    return paths
+
+
+def existing(paths):
+    return [p for p in paths if p.exists()]
+
+
+def test_prune_by_age_removes_exactly_the_old_modules_and_their_files(folder):
+    old = fake_module(folder, name(1), 40) + fake_module(folder, name(2, "kernel"), 31)
+    young = fake_module(folder, name(3), 29) + fake_module(folder, name(4, "kernel"), 0.5)
+    other = [folder / "notes.txt", folder / "__pycache__" / "other.cpython-311.pyc",
+             folder / "hydroftc_gen_short.py"]  # not the generator's: never touched
+    for p in other:
+        p.write_text("keep")
+        os.utime(p, (time.time() - 100 * DAY,) * 2)
+    removed = cache.prune_cache(max_age_days=30, max_bytes=None)
+    assert sorted(removed) == sorted(old)
+    assert existing(old) == []
+    assert existing(young) == young
+    assert existing(other) == other
+
+
+def test_prune_by_size_removes_the_least_recently_used_first(folder):
+    mods = {i: fake_module(folder, name(i), days) for i, days in [(1, 3), (2, 1), (3, 4),
+                                                                  (4, 2)]}
+    assert cache.cached_modules()[0].size == 600  # .py and its two cache files
+    removed = cache.prune_cache(max_age_days=None, max_bytes=1300)  # 2400 B: two go
+    assert removed == mods[3] + mods[1]  # 4 and 3 days ago, in that order
+    assert existing(mods[2] + mods[4]) == mods[2] + mods[4]
+    assert sum(m.size for m in cache.cached_modules()) == 1200
+
+
+def test_prune_by_age_then_by_size(folder):
+    mods = {i: fake_module(folder, name(i), days) for i, days in [(1, 50), (2, 3), (3, 2),
+                                                                  (4, 1)]}
+    removed = cache.prune_cache(max_age_days=30, max_bytes=1200)
+    assert removed == mods[1] + mods[2]  # the old one, then the least recent of the rest
+    assert [m.name for m in cache.cached_modules()] == [name(3), name(4)]
+
+
+def test_a_module_loaded_in_this_process_is_kept(folder, monkeypatch):
+    a = fake_module(folder, name(1), 60)
+    b = fake_module(folder, name(2), 50)
+    monkeypatch.setitem(codegen._loaded, name(1), types.ModuleType(name(1)))
+    assert cache.prune_cache(max_age_days=30) == b
+    assert cache.clear_cache() == []
+    assert existing(a) == a
+
+
+def test_dry_run_lists_and_removes_nothing(folder):
+    paths = fake_module(folder, name(1), 40) + fake_module(folder, name(2), 10)
+    listed = cache.prune_cache(max_age_days=30, dry_run=True)
+    assert listed == paths[:3]
+    assert existing(paths) == paths
+    assert cache.clear_cache(dry_run=True) == paths
+    assert existing(paths) == paths
+    assert cache.prune_cache(max_age_days=30) == listed
+
+
+def test_vanished_files_are_no_error(folder, monkeypatch):
+    paths = fake_module(folder, name(1), 40)
+    (folder / f"{name(2)}.py").symlink_to(folder / "gone.py")  # stat: FileNotFoundError
+    scan = cache._scan
+
+    def racing_scan(d):  # another process removes a file after the listing
+        out = scan(d)
+        paths[1].unlink()
+        return out
+
+    monkeypatch.setattr(cache, "_scan", racing_scan)
+    removed = cache.prune_cache(max_age_days=30)
+    assert removed == [paths[0], paths[2]]  # what this call removed
+    assert existing(paths) == []
+
+
+def test_cache_files_without_their_py_and_stale_temp_files(folder):
+    orphan = fake_module(folder, name(1), 40)[1:]
+    (folder / f"{name(1)}.py").unlink()
+    tmp_old, tmp_new = folder / f".{name(2)}.1234.tmp", folder / f".{name(3)}.99.tmp"
+    for p, days in ((tmp_old, 2), (tmp_new, 0.1)):
+        p.write_text("partial")
+        os.utime(p, (time.time() - days * DAY,) * 2)
+    assert [m.py for m in cache.cached_modules()] == [None]
+    assert sorted(cache.prune_cache()) == sorted([tmp_old, *orphan])
+    assert tmp_new.exists()
+
+
+def test_numba_cache_dir_is_pruned_too(folder, monkeypatch, tmp_path):
+    from numba.core.caching import UserProvidedCacheLocator
+
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))
+    sub = UserProvidedCacheLocator.get_suitable_cache_subpath(str(folder / "m.py"))
+    assert cache.numba_dirs(folder)[1] == tmp_path / "numba" / sub  # numba's own layout
+    elsewhere = tmp_path / "numba" / sub
+    elsewhere.mkdir(parents=True)
+    paths = fake_module(folder, name(1), 40, cache_folder=elsewhere)
+    assert cache.prune_cache() == paths
+    assert existing(paths) == []
+
+
+def test_touch_sets_the_last_use_and_keeps_the_mtime(folder):
+    paths = fake_module(folder, name(1), 40)
+    mtime = paths[0].stat().st_mtime_ns
+    cache.touch(paths[0])
+    assert paths[0].stat().st_mtime_ns == mtime  # numba's and Python's caches stay valid
+    assert time.time() - cache.cached_modules()[0].last_use < 60
+    assert cache.prune_cache() == []
+    cache.touch(folder / "absent.py")  # no error
+
+
+@pytest.fixture
+def clean_loaded():
+    before_loaded, before_sys = dict(codegen._loaded), set(sys.modules)
+    yield
+    for d in (codegen._loaded, sys.modules):
+        for k in [k for k in d if k.startswith("hydroftc_gen_0000")]:
+            del d[k]
+    assert dict(codegen._loaded) == before_loaded and set(sys.modules) >= before_sys
+
+
+def test_loading_records_use_and_a_new_module_prunes_once(folder, monkeypatch, clean_loaded):
+    old1 = fake_module(folder, name(1), 40)
+    old2 = fake_module(folder, name(2), 40)
+    reused = fake_module(folder, name(3), 40, cache_bytes=())
+    (folder / f"{name(3)}.py").write_text("STRUCTURE = None\n")
+    os.utime(reused[0], (time.time() - 40 * DAY,) * 2)
+    mtime = reused[0].stat().st_mtime_ns
+    touched = []  # (on a relatime mount the import's read alone sets the atime too)
+    monkeypatch.setattr(codegen, "touch", lambda p: (touched.append(p), cache.touch(p)))
+    codegen._load_module(name(3), lambda: pytest.fail("exists: not written again"), None)
+    assert touched == [reused[0]]
+    assert time.time() - cache.cached_modules()[-1].last_use < 60  # its use recorded
+    assert cache.cached_modules()[-1].name == name(3)
+    assert reused[0].stat().st_mtime_ns == mtime
+    assert not cache._auto_pruned  # an existing module: no prune
+    assert existing(old1 + old2) == old1 + old2
+    codegen._load_module(name(4), lambda: "STRUCTURE = None\n", None)  # new: prunes
+    assert cache._auto_pruned
+    assert existing(old1 + old2) == []
+    assert existing(reused) == reused  # loaded (and touched)
+    assert (folder / f"{name(4)}.py").exists()
+    again = fake_module(folder, name(5), 40)
+    codegen._load_module(name(6), lambda: "STRUCTURE = None\n", None)
+    assert existing(again) == again  # once per process
+
+
+def test_auto_prune_can_be_turned_off(folder, monkeypatch):
+    paths = fake_module(folder, name(1), 40)
+    monkeypatch.setenv("HYDROFTC_CACHE_PRUNE", "0")
+    cache.auto_prune()
+    assert existing(paths) == paths
+    monkeypatch.setenv("HYDROFTC_CACHE_PRUNE", "1")
+    cache.auto_prune()
+    assert existing(paths) == []
+
+
+def test_cli_info_prune_clear(folder):
+    old = fake_module(folder, name(1), 40)
+    young = fake_module(folder, name(2, "kernel"), 2)
+    other = folder / "notes.txt"
+    other.write_text("keep")
+    r = CliRunner().invoke(app, ["cache", "info"])
+    assert r.exit_code == 0, r.output
+    assert f"{folder}: 2 modules, 1.17 KiB" in r.output
+    assert "(40.0 days ago)" in r.output and "(2.0 days ago)" in r.output
+    r = CliRunner().invoke(app, ["cache", "prune", "--dry-run"])
+    assert r.exit_code == 0, r.output
+    assert name(1) in r.output and name(2, "kernel") not in r.output
+    assert "would remove 1 modules (600 B, 3 files)" in r.output
+    assert existing(old) == old
+    r = CliRunner().invoke(app, ["cache", "prune", "--max-age-days", "1"])
+    assert r.exit_code == 0, r.output
+    assert "removed 2 modules" in r.output and f"{folder}: 0 modules, 0 B" in r.output
+    assert existing(old + young) == []
+    again = fake_module(folder, name(3), 0)
+    r = CliRunner().invoke(app, ["cache", "clear"])
+    assert r.exit_code == 0, r.output
+    assert "removed 1 modules" in r.output
+    assert existing(again) == [] and other.exists()
+
+
+def test_cli_prune_by_size_and_invalid_options(folder):
+    fake_module(folder, name(1), 2, py_bytes=2**20)
+    fake_module(folder, name(2), 1, py_bytes=2**20)
+    r = CliRunner().invoke(app, ["cache", "prune", "--max-gb", "0.0015"])  # 1.5 MiB
+    assert r.exit_code == 0, r.output
+    assert [m.name for m in cache.cached_modules()] == [name(2)]
+    for opt in ("--max-gb", "--max-age-days"):
+        r = CliRunner().invoke(app, ["cache", "prune", opt, "-1"])
+        assert r.exit_code == 2
+        assert f"error: {opt}: must be finite and >= 0" in r.output
