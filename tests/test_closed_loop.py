@@ -1,6 +1,11 @@
 """Closed loop (issue: control and kernel): tracking, contact force, divergence reporting."""
 
 import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,6 +32,57 @@ def test_fault_free_free_motion_tracking(fault_free_case1):
         assert json.loads(ds.attrs["status"])[v]["status"] == "ok"
         assert np.all(_rms_deg(ds, v, 1.0) < 0.05), (v, _rms_deg(ds, v, 1.0))
         assert float(np.abs(ds.u.sel(variant=v)).max()) < 1.0  # below the 1 V saturation
+
+
+_PURE_PYTHON_RUN = textwrap.dedent("""
+    import sys, types
+    import numpy as np
+    from numba.core import config
+    from hydroftc import load_scenario, simulate
+    from hydroftc.engine import kernel
+    assert config.DISABLE_JIT and isinstance(kernel.run_loop, types.FunctionType)
+    sc = load_scenario("case1").replace(**{"time.save_every": 1})
+    ds = simulate(sc, t_end=float(sys.argv[2]))
+    np.savez(sys.argv[1], run_status=ds.attrs["status"], **{k: ds[k].values for k in ds.data_vars})
+""")
+
+
+def test_the_engine_runs_in_pure_python_and_equals_the_compiled_run(tmp_path):
+    """NUMBA_DISABLE_JIT=1 (numba's decorators and hydroftc._jit.jit_stage return the
+    Python functions): a case-1 run of 2 ms (200 plant steps, every row saved, the three
+    variants) in a subprocess with an empty HYDROFTC_CACHE, its generated kernel module
+    included, equals the compiled run of this process (about 2 s for the subprocess).
+
+    1e-12 of each signal's size, not bit-identity: np.tanh of a float (pure Python: NumPy's
+    own tanh) and libm's tanh (compiled code) differ in the last bit for about a quarter of
+    arguments (5530 of 20000 normal draws, NumPy 2.4.6), and the boundary layer
+    tanh(s1 / delta) of (28) is in the tanh's unsaturated range in no_ftc: there x3d, s2, u
+    and leak_est differ by up to 4e-15 of their size within the 200 steps. Measured: with
+    numpy.tanh replaced by math.tanh in the subprocess, every signal is bit-identical."""
+    t_end = 0.002
+    out = tmp_path / "pure_python.npz"
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1", "HYDROFTC_CACHE": str(tmp_path / "cache"),
+           "PYTHONPATH": str(Path(__file__).resolve().parent.parent / "src")}
+    res = subprocess.run([sys.executable, "-c", _PURE_PYTHON_RUN, str(out), str(t_end)],
+                         env=env, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    engine = tmp_path / "cache" / "engine"
+    assert list(engine.glob("hydroftc_kernel_*.py"))  # the generated kernel ran
+    assert not list(engine.rglob("*.nb[ic]"))  # and nothing was compiled
+    py = np.load(out)
+    sc = load_scenario("case1").replace(**{"time.save_every": 1})
+    ds = simulate(sc, t_end=t_end)
+    assert ds.sizes["time"] == 201
+    assert str(py["run_status"]) == ds.attrs["status"]
+    assert all(s["status"] == "ok" for s in json.loads(ds.attrs["status"]).values())
+    for k in ds.data_vars:
+        a, b = py[k], ds[k].values
+        if b.dtype.kind != "f":
+            assert np.array_equal(a, b), k
+            continue
+        assert np.array_equal(np.isnan(a), np.isnan(b)), k
+        scale = max(float(np.nanmax(np.abs(b), initial=0.0)), 1e-300)
+        assert np.nanmax(np.abs(a - b), initial=0.0) <= 1e-12 * scale, (k, scale)
 
 
 def test_sliding_surface_lyapunov_decreases_after_transient():
