@@ -573,8 +573,7 @@ def _cache_remove(remove, dry_run: bool) -> None:
 
 @cache_app.command("info")
 def cache_info_cmd():
-    """The cache folder, its modules, their total size (numba's files included) and their
-    last uses."""
+    """The cache folder, its modules, their size (numba's files included), last uses."""
     mods = _cache_summary()
     if mods:
         typer.echo(f"least recently used: {_when(mods[0].last_use)}")
@@ -591,8 +590,10 @@ def cache_prune_cmd(
                                           "folder exceeds this size, GiB"),
         dry_run: bool = typer.Option(False, "--dry-run",
                                      help="list what would go, remove nothing")):
-    """Remove old generated modules with their numba files (done automatically, with the
-    defaults, when a new module is written; HYDROFTC_CACHE_PRUNE=0 turns that off)."""
+    """Remove the old generated modules and their numba files.
+
+    Done automatically, with the defaults, when a run writes a new module
+    (HYDROFTC_CACHE_PRUNE=0 turns that off)."""
     from .engine.cache import prune_cache
 
     for opt, v in (("--max-age-days", max_age_days), ("--max-gb", max_gb)):
@@ -604,8 +605,9 @@ def cache_prune_cmd(
 @cache_app.command("clear")
 def cache_clear_cmd(dry_run: bool = typer.Option(False, "--dry-run",
                                                  help="list what would go, remove nothing")):
-    """Remove every generated module and its numba files (rebuilt on use: a compile of
-    about a minute per arm structure)."""
+    """Remove every generated module and its numba files.
+
+    They are rebuilt on use: a compile of about a minute per arm structure."""
     from .engine.cache import clear_cache
 
     _cache_remove(clear_cache, dry_run)
