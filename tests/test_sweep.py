@@ -266,19 +266,30 @@ def test_cli_sweep_runs_then_skips_finished_points(tmp_path):
     assert (out / "stats.csv").read_text().startswith("variant,metric,n,mean")
 
 
-def test_thread_executor_prange_and_process_pool_give_the_same_table(tmp_path):
+def test_thread_executor_and_process_pool_give_the_same_table(tmp_path):
     spec = _write(tmp_path, TINY.format(t_end=0.05, stop=5))
     one = run_sweep(spec, tmp_path / "one", workers=1, log=lambda m: None)
     thr = run_sweep(spec, tmp_path / "thr", workers=2, log=lambda m: None)
-    prg = run_sweep(spec, tmp_path / "prg", workers=2, method="prange", chunk=3,
-                    log=lambda m: None)
     proc = run_sweep(spec, tmp_path / "proc", workers=2, pool="processes", log=lambda m: None)
-    assert one.ran == thr.ran == prg.ran == proc.ran == 4
-    for other in (thr, prg, proc):
+    assert one.ran == thr.ran == proc.ran == 4
+    for other in (thr, proc):
         assert compare_tables(one.table, other.table)
     assert (thr.table["point_wall_time_s"] > 0).all()
     with pytest.raises(Exception, match="pool"):
         run_sweep(spec, tmp_path / "x", pool="nope", log=lambda m: None)
+
+
+# prange (kept for comparison; the sweep uses threads) compiles run_batch for the parallel
+# target, 45 s of the default tier's cold compile (measured): the slow tier, like its
+# Dataset-level check in test_batch.py
+@pytest.mark.slow
+def test_prange_executor_gives_the_same_table(tmp_path):
+    spec = _write(tmp_path, TINY.format(t_end=0.05, stop=5))
+    one = run_sweep(spec, tmp_path / "one", workers=1, log=lambda m: None)
+    prg = run_sweep(spec, tmp_path / "prg", workers=2, method="prange", chunk=3,
+                    log=lambda m: None)
+    assert one.ran == prg.ran == 4
+    assert compare_tables(one.table, prg.table)
 
 
 def test_ctrl_c_in_a_run_stops_the_sweep_and_records_nothing(tmp_path, monkeypatch):

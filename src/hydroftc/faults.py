@@ -49,11 +49,17 @@ __all__ = ["FAULT_KINDS", "FAULT_STATE_COLS", "GATES", "SENSORS", "fault_row",
 SENSORS = {"encoder": 0, "force": 1, "pressure": 2}
 FAULT_KINDS = {"step": 0, "ramp": 1, "sinusoid": 2, "drift": 3, "intermittent": 4,
                "stuck": 5, "gain": 6, "noise": 7}
-K_STUCK, K_GAIN, K_NOISE = 5, 6, 7
+# the codes by name, for compiled code (the fault table's F_SENSOR, F_KIND and F_GATE)
+SENSOR_ENCODER, SENSOR_FORCE, SENSOR_PRESSURE = (SENSORS[s] for s in ("encoder", "force",
+                                                                       "pressure"))
+K_STEP, K_RAMP, K_SINUSOID, K_DRIFT, K_INTERMITTENT, K_STUCK, K_GAIN, K_NOISE = (
+    FAULT_KINDS[k] for k in ("step", "ramp", "sinusoid", "drift", "intermittent", "stuck",
+                             "gain", "noise"))
 #: Columns of the fault state per row (``fault_state`` has ``FAULT_STATE_COLS * n_faults``
 #: entries): rate limiter output, stuck-at "captured" flag, stuck-at held reading.
 FAULT_STATE_COLS = 3
 GATES = {"always": 0, "force_desired": 1, "contact": 2}
+GATE_FORCE_DESIRED, GATE_CONTACT = GATES["force_desired"], GATES["contact"]
 
 (F_SENSOR, F_CHANNEL, F_KIND, F_GATE, F_ONSET, F_MAG, F_P1, F_P2, F_RAMP, F_END) = range(10)
 N_F = 10
@@ -107,15 +113,15 @@ def _profile(row, t):
     mag = row[F_MAG]
     if kind >= K_STUCK:  # reading-dependent kinds: nb_reading_fault
         return 0.0
-    if kind == 0:
+    if kind == K_STEP:
         return mag
-    if kind == 1:
+    if kind == K_RAMP:
         return mag * min(1.0, tp / row[F_P1]) if row[F_P1] > 0.0 else mag
-    if kind == 2:
+    if kind == K_SINUSOID:
         return mag * np.sin(2.0 * np.pi * row[F_P1] * tp)
-    if kind == 3:
+    if kind == K_DRIFT:
         return mag * tp
-    period = row[F_P1]
+    period = row[F_P1]  # K_INTERMITTENT
     return mag if (tp % period) < row[F_P2] * period else 0.0
 
 
@@ -135,7 +141,8 @@ def nb_fault_values(faults, state, t, dt, force_desired_on, in_contact, enc, for
         row = faults[k]
         v = _profile(row, t)
         gate = int(row[F_GATE])
-        if (gate == 1 and not force_desired_on) or (gate == 2 and not in_contact):
+        if (gate == GATE_FORCE_DESIRED and not force_desired_on) \
+                or (gate == GATE_CONTACT and not in_contact):
             v = 0.0
         if row[F_RAMP] > 0.0:
             step = abs(row[F_MAG]) / row[F_RAMP] * dt
@@ -147,9 +154,9 @@ def nb_fault_values(faults, state, t, dt, force_desired_on, in_contact, enc, for
             state[k] += d
             v = state[k]
         ch = int(row[F_CHANNEL])
-        if row[F_SENSOR] == 0:
+        if row[F_SENSOR] == SENSOR_ENCODER:
             enc[ch] += v
-        elif row[F_SENSOR] == 1:
+        elif row[F_SENSOR] == SENSOR_FORCE:
             force[ch] += v
         else:
             pres[ch] += v
@@ -163,7 +170,8 @@ def _active(row, t):
 
 @jit
 def nb_reading_fault(faults, state, keys, t, k, sensor, ch, truth, f, noise):
-    """Fault value of channel `ch` of `sensor` (0, 1, 2) after the reading-dependent kinds.
+    """Fault value of channel `ch` of `sensor` (`SENSORS` code) after the reading-dependent
+    kinds.
 
     `f` is the channel's additive fault (`nb_fault_values`), `truth` its true value and
     `noise` its regular noise sample at control sample `k`; the reading is then

@@ -75,7 +75,14 @@ from hydroftc.estimation.detector import nb_detector_step, nb_jump_hold_step
 from hydroftc.estimation.ekf import nb_ekf_begin, nb_ekf_step
 from hydroftc.estimation.eso import nb_eso_step, nb_leakage_step
 from hydroftc.estimation.levant import nb_levant_step_gains
-from hydroftc.faults import nb_fault_values, nb_normal, nb_reading_fault
+from hydroftc.faults import (
+    SENSOR_ENCODER,
+    SENSOR_FORCE,
+    SENSOR_PRESSURE,
+    nb_fault_values,
+    nb_normal,
+    nb_reading_fault,
+)
 from hydroftc.model.environment import E_KE, E_NX, E_NY, E_NZ, E_OFFSET, E_ON
 from hydroftc.model.hydraulics import H_A1, H_A2, H_PMAX, H_PMIN, H_QMAX, H_QMIN, N_H
 
@@ -255,14 +262,14 @@ def _sense(inp, buf, k, t, h, fd_on, y, fm, f1, f2):
     fs = buf.fault_state
     for j in range(n):
         e = sig[j] * nb_normal(keys[j], k) if sig[j] > 0.0 else 0.0
-        f1[j] = nb_reading_fault(inp.faults, fs, fkeys, t, k, 0, j, x[j], f1[j], e)
+        f1[j] = nb_reading_fault(inp.faults, fs, fkeys, t, k, SENSOR_ENCODER, j, x[j], f1[j], e)
         y[j] = x[j] + f1[j]
         if sig[j] > 0.0:
             y[j] += e
     for c in range(2 * n):
         s = n + c
         e = sig[s] * nb_normal(keys[s], k) if sig[s] > 0.0 else 0.0
-        buf.fp[c] = nb_reading_fault(inp.faults, fs, fkeys, t, k, 2, c, x[2 * n + c],
+        buf.fp[c] = nb_reading_fault(inp.faults, fs, fkeys, t, k, SENSOR_PRESSURE, c, x[2 * n + c],
                                      buf.fp[c], e)
         buf.pm[c] = x[2 * n + c] + buf.fp[c]
         if sig[s] > 0.0:
@@ -270,7 +277,7 @@ def _sense(inp, buf, k, t, h, fd_on, y, fm, f1, f2):
     for a in range(3):
         s = 3 * n + a
         e = sig[s] * nb_normal(keys[s], k) if sig[s] > 0.0 else 0.0
-        f2[a] = nb_reading_fault(inp.faults, fs, fkeys, t, k, 1, a, F[a], f2[a], e)
+        f2[a] = nb_reading_fault(inp.faults, fs, fkeys, t, k, SENSOR_FORCE, a, F[a], f2[a], e)
         fm[a] = F[a] + f2[a]
         if sig[s] > 0.0:
             fm[a] += e
