@@ -614,14 +614,15 @@ def kernel_module(p: np.ndarray, p_m: np.ndarray | None = None, estimators=None,
                   generated: bool = True) -> types.ModuleType:
     """The kernel module for plant parameters ``p`` and the estimator set ``estimators``
     (default: the bundled `kernel.ESTIMATOR_SET`): `generated_kernel` when ``generated``,
-    else the generic `hydroftc.engine.kernel` itself (bundled set) or its copy with the
-    set's dispatch block (written to `cache_dir` like a generated kernel)."""
+    else the generic `hydroftc.engine.kernel` itself (bundled set, ``run`` build) or its
+    copy (written to `cache_dir` like a generated kernel) with the set's dispatch block, or
+    in the ``compile`` build with the estimator steps as calls (`kernel_source`)."""
     from . import kernel
 
     est = kernel.ESTIMATOR_SET if estimators is None else tuple(estimators)
     if generated:
         return generated_kernel(p, p_m, est)
-    if est == kernel.ESTIMATOR_SET:
+    if est == kernel.ESTIMATOR_SET and KERNEL_BUILD == "run":
         return kernel
     key = hashlib.sha256((_package_hash() + _estimators_hash(est) + "generic"
                           + KERNEL_BUILD).encode()).hexdigest()[:20]
