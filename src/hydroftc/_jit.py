@@ -20,9 +20,10 @@ estimator steps into ``run_loop`` (numba IR) at numba's level (-O3 unless ``NUMB
 (``kernel_compile``): for work that compiles many kernels and runs each briefly (the test
 suite sets it). Measured on case 1 (2-s runs, min of 3, three alternated rounds on a loaded
 2-core machine; cold compiles one process each): "run" 1.95-2.03 / 2.07-2.13 / 3.68-3.78
-us/step for the paper ESO / jump-hold / gravity EKF and about 60 s cold compile; "compile"
-2.05-2.20 / 2.25-2.39 / 4.65-4.88 us/step (+7 / +10 / +28 %: a call passes every array of
-the estimator's named tuples with a reference-count pair) and 29-45 s. Results are
+us/step for the paper ESO / jump-hold / gravity EKF and about 60 s cold compile (40-43 s
+since `run_loop` reads its named tuples before the loop only: docs/performance.md);
+"compile" 2.05-2.20 / 2.25-2.39 / 4.65-4.88 us/step (+7 / +10 / +28 %: a call passes every
+array of the estimator's named tuples with a reference-count pair) and about 30 s. Results are
 bit-identical (no fast-math: LLVM may not reassociate). A generated kernel's module name
 includes the build, so numba caches each build apart.
 
