@@ -17,8 +17,9 @@ demo: $(STAMP)
 	$(BIN)/hydroftc run case1 --out out/case1
 	$(BIN)/hydroftc run case2 --out out/case2
 
+# one worker per core, a test file per worker (its module fixtures run once)
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto --dist loadfile
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks examples
