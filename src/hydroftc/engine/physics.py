@@ -670,8 +670,8 @@ def actuator_torque(p, i, q, p1, p2):
 @jit
 def x3_drift(p, i, q, qd):
     """Model terms of ``x3' = f + g u - x_l`` (10) for joint i that do not depend on the valve:
-    returns ``(f, dx_a/dq, psi1, psi2)``, ``psi_k = beta A_k / V_k`` (1/m^3 x N/m^2 per m^3/s
-    of flow) and ``f = -(A1 psi1 + A2 psi2) (dx_a/dq) qd``."""
+    returns ``(f, dx_a/dq, psi1, psi2)`` with ``psi_k = beta A_k / V_k`` (the rate of x3 per
+    unit flow into chamber k) and ``f = -(A1 psi1 + A2 psi2) (dx_a/dq) qd``."""
     oh = int(p[P_HYD]) + i * N_H
     xa, dxdq = geometry(p, i, q)
     a1 = p[oh + H_A1]
