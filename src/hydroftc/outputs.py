@@ -185,19 +185,14 @@ def _human_seconds(s: float) -> str:
     return f"{s / 86400:.3g} days"
 
 
-COMPILE_SECONDS = 60  # cold compile of a generated closed-loop kernel (54 s measured, busy 2 cores)
+COMPILE_SECONDS = 45  # cold compile of a generated closed-loop kernel (39-46 s measured, 2 cores)
 
 
 def kernel_is_cached() -> bool:
     """True when numba's disk cache holds a compiled generated closed-loop kernel
     (`hydroftc.engine.codegen.generated_kernel`; a later start loads it in about a
     second); False before the first run."""
-    from .engine.codegen import cache_dir
+    from .engine.cache import cache_dir, numba_dirs
 
-    dirs = [cache_dir() / "__pycache__"]
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        dirs.append(Path(os.environ["NUMBA_CACHE_DIR"]))
-    for d in dirs:
-        if d.is_dir() and any(d.rglob("hydroftc_kernel_*.run_loop-*.nbi")):
-            return True
-    return False
+    return any(d.is_dir() and any(d.glob("hydroftc_kernel_*.run_loop-*.nbi"))
+               for d in numba_dirs(cache_dir()))
