@@ -43,6 +43,7 @@ from numba.core.registry import CPUDispatcher
 jit = nb.njit(cache=True, nogil=True, error_model="numpy")
 jit_inline = nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 jit_entry = jit
+jit_loop = nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 jit_parallel = nb.njit(cache=True, nogil=True, error_model="numpy", parallel=True)
 
 
@@ -55,7 +56,7 @@ class StageDispatcher(CPUDispatcher):
 
 
 _STAGE_OPTIONS = {"nopython": True, "nogil": True, "error_model": "numpy",
-                  "no_cpython_wrapper": True, "no_cfunc_wrapper": True}
+                  "no_cpython_wrapper": True, "no_cfunc_wrapper": True, "_nrt": False}
 
 
 def jit_stage(fn):

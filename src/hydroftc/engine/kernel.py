@@ -60,7 +60,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import prange
 
-from hydroftc._jit import jit, jit_inline, jit_parallel, jit_stage
+from hydroftc._jit import jit, jit_inline, jit_loop, jit_parallel, jit_stage
 from hydroftc._linalg import cholesky_apply, cholesky_factor
 from hydroftc.control.fbsmc import nb_sign
 from hydroftc.control.ik import nb_dls_solve
@@ -879,7 +879,7 @@ def _plant_views(inp, buf):
     return inp.p, buf.wp, buf.x, inp.sense, buf.sense
 
 
-@jit
+@jit_loop
 def run_loop(inp, buf, step0, step1, row0):
     """Run plant steps ``step0 <= step < step1`` of ``config[C_STEPS]``; returns rows saved.
 

@@ -1,0 +1,83 @@
+"""The closed loop without reference counting (`hydroftc._jit.jit_loop`, `jit_stage`):
+`run_loop` and its stages are compiled with numba's runtime (NRT) off, so no array view
+they make costs an atomic reference-count pair. These tests check what that must keep
+true: nothing is allocated per step, and a caller that does count references (a compiled
+function with NRT on, as `run_batch` is) gets every reference back."""
+
+import numba as nb
+import numpy as np
+import pytest
+from numba.core.runtime import _nrt_python, rtsys
+
+from hydroftc._jit import jit_loop, jit_stage
+from hydroftc.engine import kernel as K
+from hydroftc.engine.runner import _buffers, build_setup
+from hydroftc.scenario import load_scenario
+
+
+@pytest.fixture(scope="module")
+def setup():
+    sc = load_scenario("case2").replace(**{"noise.encoder_deg": 0.02, "noise.force_N": 0.1})
+    return build_setup(sc, t_end=0.02)
+
+
+@pytest.fixture(autouse=True)
+def _nrt_stats():
+    """NRT's allocation counters (off unless NUMBA_NRT_STATS=1; numba's own tests switch
+    them like this)."""
+    was_on = _nrt_python.memsys_stats_enabled()
+    _nrt_python.memsys_enable_stats()
+    yield
+    if not was_on:
+        _nrt_python.memsys_disable_stats()
+
+
+def _live(stats) -> tuple[int, int]:
+    """(allocations - frees, meminfo allocations - meminfo frees)"""
+    return stats.alloc - stats.free, stats.mi_alloc - stats.mi_free
+
+
+def test_loop_and_stages_are_compiled_without_nrt(setup):
+    # the generated module's loop and stages, and the decorators themselves
+    assert setup.loop.targetoptions["_nrt"] is False
+    assert K._sense.targetoptions["_nrt"] is False
+    assert jit_loop(lambda: None).targetoptions["_nrt"] is False
+    assert jit_stage(lambda: None).targetoptions["_nrt"] is False
+
+
+@pytest.mark.parametrize("variant", ["ftc_paper", "ftc_best"])
+def test_loop_allocates_nothing_per_step(setup, variant):
+    inp = setup.inputs[variant]
+    buf = _buffers(setup, inp, variant)
+    K.run_kernel(inp, buf, 0, 0, 0, setup.loop)  # compile / load outside the count
+    counts = []
+    for steps in (10, 1000):
+        buf = _buffers(setup, inp, variant)
+        before = rtsys.get_allocation_stats()
+        K.run_kernel(inp, buf, 0, steps, 0, setup.loop)
+        after = rtsys.get_allocation_stats()
+        assert buf.status[K.STATUS_CODE] == K.ST_OK
+        counts.append((after.alloc - before.alloc, after.mi_alloc - before.mi_alloc))
+    # 100 times the steps, the same allocations: none per step (and none at all here)
+    assert counts[0] == counts[1] == (0, 0)
+
+
+def test_a_counting_caller_gets_every_reference_back(setup):
+    """A compiled caller with NRT on (as `run_batch`) wraps each array in a meminfo and
+    releases it after the call: if the loop kept or leaked a reference, the meminfos of
+    its inputs would never be freed."""
+    loop = setup.loop
+
+    @nb.njit(nogil=True)
+    def counting_caller(inp, buf, step1):
+        return loop(inp, buf, 0, step1, 0)
+
+    inp = setup.inputs["ftc_paper"]
+    counting_caller(inp, _buffers(setup, inp, "ftc_paper"), 0)  # compile
+    buf = _buffers(setup, inp, "ftc_paper")
+    before = _live(rtsys.get_allocation_stats())
+    rows = counting_caller(inp, buf, 500)
+    after = _live(rtsys.get_allocation_stats())
+    assert rows == (500 - 1) // inp.config[K.C_SAVE_EVERY] + 1  # steps 0..499
+    assert np.isfinite(buf.out[:rows]).any()
+    assert after == before
