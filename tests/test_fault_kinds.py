@@ -13,6 +13,8 @@ from hydroftc.faults import (
     nb_normal,
     nb_reading_fault,
     noise_keys,
+    pressure_channel,
+    reading_fault_channels,
 )
 from hydroftc.scenario import ScenarioError
 
@@ -37,6 +39,32 @@ def test_additive_profile_of_the_new_kinds_is_zero():
     nb_fault_values(rows, np.zeros(3 * FAULT_STATE_COLS), 1.0, 1e-3, True, True, enc, force,
                     pres)
     assert not np.any(enc) and not np.any(force) and not np.any(pres)
+
+
+def test_reading_fault_channels_mark_exactly_the_channels_that_need_the_call():
+    """The sense stage skips `nb_reading_fault` where the mask is 0: there the call must
+    give back the additive fault unchanged, and every channel a reading kind targets must
+    be marked (channels in the noise order: n encoders, 2n pressures, 3 force axes)."""
+    n = 3
+    rows = np.array([fault_row("encoder", 2, "gain", 0.0, 0.1),
+                     fault_row("pressure", pressure_channel(1, 2, n), "stuck", 0.0),
+                     fault_row("force", 0, "noise", 0.0, 0.3),
+                     fault_row("encoder", 0, "step", 0.0, 0.2),  # additive: no call
+                     fault_row("force", 2, "drift", 0.0, rate=1.0)])
+    mask = reading_fault_channels(rows, n)
+    expect = np.zeros(3 * n + 3, dtype=np.int64)
+    expect[[2, n + pressure_channel(1, 2, n), 3 * n]] = 1
+    np.testing.assert_array_equal(mask, expect)
+    keys = noise_keys(5, rows.shape[0])
+    first = {"encoder": 0, "pressure": n, "force": 3 * n}
+    for sensor, count in (("encoder", n), ("pressure", 2 * n), ("force", 3)):
+        for ch in range(count):
+            if mask[first[sensor] + ch]:
+                continue
+            state = np.zeros(FAULT_STATE_COLS * rows.shape[0])
+            for k, t in enumerate((0.0, 0.5, 2.0)):
+                assert nb_reading_fault(rows, state, keys, t, k, SENSORS[sensor], ch, 1.7,
+                                        0.25, 0.01) == 0.25
 
 
 def test_gain_fault_is_magnitude_times_the_true_value_from_the_onset():

@@ -203,6 +203,19 @@ def nb_reading_fault(faults, state, keys, t, k, sensor, ch, truth, f, noise):
     return f
 
 
+def reading_fault_channels(faults: np.ndarray, n: int) -> np.ndarray:
+    """int64 (3n + 3,): 1 for each sensor channel (encoders, P1, P2, force: the noise
+    order) that a reading-dependent row (stuck, gain, noise) targets, else 0. The sense
+    stage calls `nb_reading_fault` only for those: for any other channel it returns the
+    additive fault as given, and the calls were about 14 % of a case-1 step."""
+    mask = np.zeros(3 * n + 3, dtype=np.int64)
+    first = {SENSOR_ENCODER: 0, SENSOR_PRESSURE: n, SENSOR_FORCE: 3 * n}
+    for row in faults:
+        if int(row[F_KIND]) >= K_STUCK:
+            mask[first[int(row[F_SENSOR])] + int(row[F_CHANNEL])] = 1
+    return mask
+
+
 def noise_keys(seed: int, n_streams: int) -> np.ndarray:
     """One independent 64-bit key per noise stream, spawned from ``SeedSequence(seed)``.
 

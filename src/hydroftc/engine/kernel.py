@@ -156,6 +156,7 @@ class SenseInput(NamedTuple):
     faults: np.ndarray  # (n_faults, 10) fault table (hydroftc.faults)
     noise_keys: np.ndarray  # uint64 (3n + 3 + n_faults,): encoders, P1, P2, force, fault rows
     noise_sigma: np.ndarray  # (3n + 3,) standard deviations: rad, Pa, N (same order)
+    reading_faults: np.ndarray  # int64 (3n + 3,): 1 where a stuck / gain / noise row acts
 
 
 class SenseBuffers(NamedTuple):
@@ -258,26 +259,31 @@ def _sense(inp, buf, k, t, h, fd_on, y, fm, f1, f2):
     nb_fault_values(inp.faults, buf.fault_state, t, h, fd_on, in_contact, f1, f2, buf.fp)
     keys = inp.noise_keys
     sig = inp.noise_sigma
+    rf = inp.reading_faults  # faults.reading_fault_channels
     fkeys = keys[3 * n + 3:]  # one stream per fault row (kind "noise")
     fs = buf.fault_state
     for j in range(n):
         e = sig[j] * nb_normal(keys[j], k) if sig[j] > 0.0 else 0.0
-        f1[j] = nb_reading_fault(inp.faults, fs, fkeys, t, k, SENSOR_ENCODER, j, x[j], f1[j], e)
+        if rf[j]:
+            f1[j] = nb_reading_fault(inp.faults, fs, fkeys, t, k, SENSOR_ENCODER, j, x[j], f1[j],
+                                     e)
         y[j] = x[j] + f1[j]
         if sig[j] > 0.0:
             y[j] += e
     for c in range(2 * n):
         s = n + c
         e = sig[s] * nb_normal(keys[s], k) if sig[s] > 0.0 else 0.0
-        buf.fp[c] = nb_reading_fault(inp.faults, fs, fkeys, t, k, SENSOR_PRESSURE, c, x[2 * n + c],
-                                     buf.fp[c], e)
+        if rf[s]:
+            buf.fp[c] = nb_reading_fault(inp.faults, fs, fkeys, t, k, SENSOR_PRESSURE, c,
+                                         x[2 * n + c], buf.fp[c], e)
         buf.pm[c] = x[2 * n + c] + buf.fp[c]
         if sig[s] > 0.0:
             buf.pm[c] += e
     for a in range(3):
         s = 3 * n + a
         e = sig[s] * nb_normal(keys[s], k) if sig[s] > 0.0 else 0.0
-        f2[a] = nb_reading_fault(inp.faults, fs, fkeys, t, k, SENSOR_FORCE, a, F[a], f2[a], e)
+        if rf[s]:
+            f2[a] = nb_reading_fault(inp.faults, fs, fkeys, t, k, SENSOR_FORCE, a, F[a], f2[a], e)
         fm[a] = F[a] + f2[a]
         if sig[s] > 0.0:
             fm[a] += e

@@ -44,7 +44,7 @@ from ..estimation.interface import (
     get_estimator,
 )
 from ..estimation.levant import levant_gains, nb_levant_line_gains
-from ..faults import FAULT_STATE_COLS, fault_row, noise_keys, pressure_channel
+from ..faults import FAULT_STATE_COLS, fault_row, noise_keys, pressure_channel, reading_fault_channels
 from ..model.environment import Wall
 from ..model.hydraulics import actuator_table
 from ..model.library import RobotModel
@@ -275,7 +275,7 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
         inputs[name] = K.KernelInput(
             p_plant, p_model, traj, counts, eso_d, fb.array(), imp,
             lam, line_gains, tuple(m[0] for m in made), cfg, st, off,
-            K.SenseInput(p_plant, faults, keys, sigma))
+            K.SenseInput(p_plant, faults, keys, sigma, reading_fault_channels(faults, n)))
     n_save = n_steps // t.save_every + 1
     mod = codegen.kernel_module(p_plant, p_model, est_set, generated=kernel == "generated")
     # G(q0) = bias at qd = 0 with the kernel's kinematics and bias (compiled for the loop
