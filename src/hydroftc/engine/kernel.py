@@ -254,7 +254,12 @@ def _sense(inp, buf, k, t, h, fd_on, y, fm, f1, f2):
     """
     x = buf.x
     n = y.shape[0]
-    _, F = _plant_outputs(inp, buf, x)
+    p = inp.p
+    if p[int(p[P_WALL]) + E_ON] != 0.0:
+        _, F = _plant_outputs(inp, buf, x)
+    else:  # no wall: F = 0, which the plant leaves in its work (skips kinematics and fk)
+        oF = int(p[W_F])
+        F = buf.wp[oF:oF + 3]
     in_contact = F[0] != 0.0 or F[1] != 0.0 or F[2] != 0.0
     nb_fault_values(inp.faults, buf.fault_state, t, h, fd_on, in_contact, f1, f2, buf.fp)
     keys = inp.noise_keys
