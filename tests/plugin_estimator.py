@@ -40,9 +40,14 @@ def copy_passthrough_step(P, S, inp, k, h, out):
 
 @jit
 def oracle_probe_step(P, S, inp, k, h, out):
-    """Reports the oracle fields as its estimates (NaN unless its variant is an oracle)."""
+    """Reports the oracle fields as its estimates (NaN unless its variant is an oracle).
+    Through a temporary array: a plug-in's step may allocate (the kernel calls it with
+    numba's runtime on, `hydroftc._jit.jit_plugin`)."""
+    q = np.empty(inp.y.shape[0])
     for j in range(inp.y.shape[0]):
-        out.q[j] = inp.oracle_q[j]
+        q[j] = inp.oracle_q[j]
+    for j in range(inp.y.shape[0]):
+        out.q[j] = q[j]
         out.qd[j] = inp.oracle_qd[j]
         out.f1[j] = 0.0
         out.y_hat[j] = inp.y[j]

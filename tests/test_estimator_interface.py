@@ -153,7 +153,10 @@ def test_the_static_trust_check_covers_the_bundled_steps():
     assert not {"x", "wp", "p", "faults", "f1", "f2"} & set(EstimatorInput._fields)
     # a generated dispatch for a set with plug-ins imports their steps, calls the rest
     imports, dispatch = codegen.estimate_source(K.ESTIMATOR_SET + ("copy_passthrough",))
-    assert "from plugin_estimator import copy_passthrough_step as _plugin_step_4" in imports
+    assert "from plugin_estimator import copy_passthrough_step as _plugin_4" in imports
+    # called through a function with numba's runtime on: the loop runs without it
+    assert "@jit_plugin\ndef _plugin_step_4(P, st, inp, k, h, out):\n" \
+        "    return _plugin_4(P, st, inp, k, h, out)" in imports
     assert "code = paper_eso_step(est_params[0], est_states[0], einp, kc, h, eout)" in dispatch
     assert "code = _plugin_step_4(est_params[4], est_states[4], einp, kc, h, eout)" in dispatch
     text = codegen.kernel_source(None, K.ESTIMATOR_SET + ("copy_passthrough",))

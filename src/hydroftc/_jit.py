@@ -22,10 +22,27 @@ suite sets it). Measured on case 1 (2-s runs, min of 3, three alternated rounds 
 2-core machine; cold compiles one process each): "run" 1.95-2.03 / 2.07-2.13 / 3.68-3.78
 us/step for the paper ESO / jump-hold / gravity EKF and about 60 s cold compile (40-43 s
 since `run_loop` reads its named tuples before the loop only: docs/performance.md);
-"compile" 2.05-2.20 / 2.25-2.39 / 4.65-4.88 us/step (+7 / +10 / +28 %: a call passes every
-array of the estimator's named tuples with a reference-count pair) and about 30 s. Results are
+"compile" 2.05-2.20 / 2.25-2.39 / 4.65-4.88 us/step (+7 / +10 / +28 %: a call passed every
+array of the estimator's named tuples with a reference-count pair) and about 30 s; since
+the loop runs without reference counting (below), "run" 0.92 / 0.87-0.90 / 2.20 and
+"compile" 1.05-1.08 / 1.03 / 2.51-2.54 us/step, cold compiles 29 and 21.5 s. Results are
 bit-identical (no fast-math: LLVM may not reassociate). A generated kernel's module name
 includes the build, so numba caches each build apart.
+
+**Without numba's runtime** (``_nrt=False``): ``jit_loop`` (the kernel's ``run_loop``) and
+``jit_stage`` compile without NRT, numba's reference counting. Every array view and every
+array taken out of a named tuple otherwise costs an atomic incref / decref pair (a call
+that numba's pruning pass leaves in place across the stages' branches): perf put 40 % of
+a case-1 step in ``NRT_incref`` / ``NRT_decref``; without them the step took 0.49-0.58x
+the time and the cold compile of the ``run`` build went 42 -> 29 s (docs/performance.md).
+The flag is inherited by every function the loop calls (physics, estimators, faults), so
+numba refuses an allocation there at compile time (no allocation per step, enforced);
+arrays from Python arrive without a meminfo, and a caller that counts (``run_batch``)
+lends its references for the call. ``jit_plugin`` (``_nrt=True``) is the trampoline
+through which the loop calls a plug-in estimator's step (`hydroftc.engine.codegen`
+writes one per plug-in), so a plug-in may allocate. ``_nrt`` is a private numba option
+(numba's own tests and maintainers use it); `tests/test_kernel_memory.py` checks that it
+is in effect and that no reference is lost.
 
 ``jit_parallel`` (``parallel=True``) is for the batched entry point only
 (`hydroftc.engine.kernel.run_batch`: ``prange`` over independent runs); it is compiled
@@ -44,6 +61,7 @@ jit = nb.njit(cache=True, nogil=True, error_model="numpy")
 jit_inline = nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 jit_entry = jit
 jit_loop = nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+jit_plugin = nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=True)
 jit_parallel = nb.njit(cache=True, nogil=True, error_model="numpy", parallel=True)
 
 

@@ -544,7 +544,8 @@ def estimate_source(estimators) -> tuple[str, str]:
     ``estimators`` (names of registered estimators): a bundled step (defined in the kernel)
     is called by its name, a plug-in's step is imported from its module
     (`EstimatorSpec.import_path`). One branch per estimator, static tuple indices."""
-    imports = ["# plug-in estimator imports of the set " + ", ".join(estimators)]
+    imports = ["# plug-in estimator imports of the set " + ", ".join(estimators),
+               "from hydroftc._jit import jit_plugin"]
     ind = " " * 12
     lines = [f"{ind}# estimator dispatch for the set " + ", ".join(estimators)]
     for i, spec in enumerate(_estimator_specs(estimators)):
@@ -552,8 +553,12 @@ def estimate_source(estimators) -> tuple[str, str]:
         if spec.in_kernel:
             fn = attr
         else:
+            # called through a function with numba's runtime on (`jit_plugin`): the loop
+            # runs without it, and a plug-in's step may allocate
             fn = f"_plugin_step_{i}"
-            imports.append(f"from {mod} import {attr} as {fn}  # estimator {spec.name!r}")
+            imports += [f"from {mod} import {attr} as _plugin_{i}  # estimator {spec.name!r}",
+                        "", "", "@jit_plugin", f"def {fn}(P, st, inp, k, h, out):",
+                        f"    return _plugin_{i}(P, st, inp, k, h, out)", "", ""]
         kw = "if" if i == 0 else "elif"
         lines += [f"{ind}{kw} eid == {i}:  # {spec.name}",
                   f"{ind}    code = {fn}(est_params[{i}], est_states[{i}], einp, kc, h, eout)"]

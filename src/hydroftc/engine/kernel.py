@@ -376,10 +376,11 @@ def model_wall_force(p_m, wm, q, out):
 # ---- bundled estimators: the step functions of hydroftc.estimation.bundled --------------
 # (defined here because they evaluate the nominal model with this module's physics, which a
 # generated kernel specialises; parameters and states: the named tuples of bundled.py).
-# Inlined into run_loop (numba IR, `jit_inline`): a call would pay a reference-count pair
-# per array of their params and state each sample (+7 to +28 % per step, measured). The
-# "compile" kernel build (hydroftc._jit: the test suite) makes them real calls, which
-# cuts the cold compile by 20-40 % (CPU); a plug-in's step is always a real call.
+# Inlined into run_loop (numba IR, `jit_inline`): as real calls they ran 15-18 % slower
+# per step (the arrays of their tuples passed one by one), measured without reference
+# counting. The "compile" kernel build (hydroftc._jit: the test suite) makes them real
+# calls, which cuts the cold compile; a plug-in's step is always a real call, through a
+# function with numba's runtime on (`jit_plugin`, written by codegen.estimate_source).
 
 
 @jit_inline
@@ -897,12 +898,12 @@ def run_loop(inp, buf, step0, step1, row0):
     All loop state lives in `buf` (and noise depends on the step index only), so a run can
     be split into chunks (progress reporting) without changing a single sample. Every
     field of `inp` and `buf` is read here, before the loop, and the stages get arrays (or
-    the small tuples of the estimators and the sensors): passing a named tuple to a
-    compiled call costs a reference-count pair per array in it, and a named tuple alive in
-    the loop is released, array by array, on each of the loop's ways out: numba's IR of
-    this function was 6.7 MB with `inp` and `buf` alive in the loop, 5.0 MB without, and
-    LLVM's function passes on it 6.5 s and 1.4 s (`compile` build). One way out instead
-    of four gave 4.1 MB, but the loop ran 5-10 % slower (docs/performance.md).
+    the small tuples of the estimators and the sensors): every array a call takes is
+    passed as its seven to nine fields. Compiled without numba's runtime (`jit_loop`,
+    `jit_stage`: ``_nrt=False``, inherited by every function they call), so no view or
+    tuple field costs an atomic reference-count pair: those were about 40 % of a case-1
+    step before (perf), and numba then refuses any allocation in the loop at compile
+    time. One way out instead of four made the loop 5-10 % slower (docs/performance.md).
     """
     cfg = inp.config
     st = inp.settings
@@ -980,8 +981,8 @@ def run_loop(inp, buf, step0, step1, row0):
             kc = step // ctrl_every
             # ---- estimator dispatch (a generated kernel replaces this block for its set) ----
             # one branch per estimator of the set (static tuple indices): the call gets only
-            # that estimator's params and state (passing the whole tuples to a function would
-            # cost a reference-count pair per array of every estimator, each sample)
+            # that estimator's params and state (the whole tuples would pass every array of
+            # every estimator, each sample)
             if eid == 0:
                 code = paper_eso_step(est_params[0], est_states[0], einp, kc, h, eout)
             elif eid == 1:
