@@ -4,6 +4,9 @@ they make costs an atomic reference-count pair. These tests check what that must
 true: nothing is allocated per step, and a caller that does count references (a compiled
 function with NRT on, as `run_batch` is) gets every reference back."""
 
+import ast
+from pathlib import Path
+
 import numba as nb
 import numpy as np
 import pytest
@@ -81,3 +84,48 @@ def test_a_counting_caller_gets_every_reference_back(setup):
     assert rows == (500 - 1) // inp.config[K.C_SAVE_EVERY] + 1  # steps 0..499
     assert np.isfinite(buf.out[:rows]).any()
     assert after == before
+
+
+
+def _returned_views(fn: ast.FunctionDef) -> list[str]:
+    """Return values of ``fn`` that are (or hold) an argument, a slice or a tuple field:
+    the ways a numba function hands back an array it did not allocate."""
+    # the parameters used as arrays (indexed somewhere): a returned scalar is harmless
+    params = {a.arg for a in fn.args.args} & {
+        n.value.id for n in ast.walk(fn)
+        if isinstance(n, ast.Subscript) and isinstance(n.value, ast.Name)}
+    found = []
+    for r in ast.walk(fn):
+        if not isinstance(r, ast.Return) or r.value is None:
+            continue
+        values = r.value.elts if isinstance(r.value, ast.Tuple) else [r.value]
+        for v in values:
+            if (isinstance(v, ast.Name) and v.id in params) or isinstance(v, ast.Attribute) \
+                    or (isinstance(v, ast.Subscript) and isinstance(v.slice, ast.Slice)):
+                found.append(ast.unparse(v))
+    return found
+
+
+def test_only_stages_return_arrays():
+    """A function that both Python and the loop call is compiled with the runtime on or off,
+    whichever came first (numba's in-memory overloads and its disk cache key by signature,
+    not by that flag): either version must be safe for either caller. Arrays taken as
+    arguments are borrowed either way; a returned view is not (a counting caller would
+    release a reference that a callee without the runtime never took). So only the stages
+    (`jit_stage`: compiled callers without the runtime, always) may return a view."""
+    root = Path(K.__file__).parents[1]
+    checked, offenders = 0, []
+    for path in sorted(root.rglob("*.py")):
+        for fn in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(fn, ast.FunctionDef):
+                continue
+            decos = {ast.unparse(d) for d in fn.decorator_list}
+            if not decos & {"jit", "jit_inline", "jit_entry", "jit_plugin", "jit_loop"}:
+                continue
+            checked += 1
+            offenders += [f"{path.name}:{fn.name} returns {v}" for v in _returned_views(fn)]
+    assert checked > 80
+    assert not offenders
+    # the check sees what it is meant to see
+    bad = ast.parse("def f(a, b, c, u):\n    c[0] = u\n    return a[1:], b.x, c, u").body[0]
+    assert _returned_views(bad) == ["a[1:]", "b.x", "c"]

@@ -35,10 +35,13 @@ array taken out of a named tuple otherwise costs an atomic incref / decref pair 
 that numba's pruning pass leaves in place across the stages' branches): perf put 40 % of
 a case-1 step in ``NRT_incref`` / ``NRT_decref``; without them the step took 0.49-0.58x
 the time and the cold compile of the ``run`` build went 42 -> 29 s (docs/performance.md).
-The flag is inherited by every function the loop calls (physics, estimators, faults), so
-numba refuses an allocation there at compile time (no allocation per step, enforced);
-arrays from Python arrive without a meminfo, and a caller that counts (``run_batch``)
-lends its references for the call. ``jit_plugin`` (``_nrt=True``) is the trampoline
+The flag is inherited by the functions numba compiles for the loop (physics, estimators,
+faults), where it then refuses an allocation at compile time. A function already compiled
+in the process with the runtime on (for a Python caller) keeps that overload, and numba's
+disk cache does not key by the flag either: either version serves either caller, which is
+safe as long as only the stages return arrays (their arguments are borrowed either way;
+`tests/test_kernel_memory.py` checks it on the sources). Arrays from Python arrive
+without a meminfo, and a caller that counts (``run_batch``) lends its references. ``jit_plugin`` (``_nrt=True``) is the trampoline
 through which the loop calls a plug-in estimator's step (`hydroftc.engine.codegen`
 writes one per plug-in), so a plug-in may allocate. ``_nrt`` is a private numba option
 (numba's own tests and maintainers use it); `tests/test_kernel_memory.py` checks that it

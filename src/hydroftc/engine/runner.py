@@ -44,7 +44,13 @@ from ..estimation.interface import (
     get_estimator,
 )
 from ..estimation.levant import levant_gains, nb_levant_line_gains
-from ..faults import FAULT_STATE_COLS, fault_row, noise_keys, pressure_channel, reading_fault_channels
+from ..faults import (
+    FAULT_STATE_COLS,
+    fault_row,
+    noise_keys,
+    pressure_channel,
+    reading_fault_channels,
+)
 from ..model.environment import Wall
 from ..model.hydraulics import actuator_table
 from ..model.library import RobotModel
