@@ -249,3 +249,38 @@ def test_an_unimportable_plugin_module_in_the_environment_is_reported_not_fatal(
     assert {"paper_eso", "jump_hold", "gravity_ekf", "passthrough"} <= set(names)
     with pytest.raises(KeyError, match="not importable here"):
         get_estimator("an_estimator_of_that_module")
+
+
+def test_kernel_estimators_hold_the_bundled_ones_used_or_all_then_the_plug_ins():
+    from hydroftc.engine.runner import kernel_estimators
+
+    used = {"copy_passthrough", "jump_hold", "alpha_beta", "paper_eso"}
+    assert kernel_estimators(used, "used") == ("paper_eso", "jump_hold", "alpha_beta",
+                                                "copy_passthrough")
+    assert kernel_estimators(used, "all") == K.ESTIMATOR_SET + ("alpha_beta",
+                                                                "copy_passthrough")
+    assert kernel_estimators({"passthrough"}, "used") == ("passthrough",)
+    with pytest.raises(ValueError, match="policy"):
+        kernel_estimators(used, "some")
+
+
+def test_a_kernel_with_fewer_estimators_gives_the_same_run(monkeypatch):
+    """The "used" policy (the run build's default) compiles a kernel with only the
+    estimators a scenario uses: its dispatch indices differ from the full set's, its
+    results must not (every signal equal to the last bit)."""
+    from hydroftc import _jit
+
+    sc = load_scenario("case1").replace(**{"time.t_end": 0.3, "noise.encoder_deg": 0.02})
+    sc = sc.model_copy(update={"variants": {"ftc_paper": sc.variants["ftc_paper"]}})
+    monkeypatch.setattr(_jit, "KERNEL_SET", "all")
+    full = build_setup(sc)
+    monkeypatch.setattr(_jit, "KERNEL_SET", "used")
+    small = build_setup(sc)
+    assert full.estimators == K.ESTIMATOR_SET and small.estimators == ("paper_eso",)
+    assert small.loop is not full.loop  # two kernels
+    a = simulate(sc, estimators=K.ESTIMATOR_SET)  # the full set, in any build
+    b = simulate(sc)  # "used": paper_eso only
+    for v in a.data_vars:
+        np.testing.assert_array_equal(a[v].values, b[v].values)
+    with pytest.raises(KeyError, match="gravity_ekf"):
+        small.estimator_params("ftc_paper", "gravity_ekf")

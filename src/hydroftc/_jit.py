@@ -96,6 +96,15 @@ if KERNEL_BUILD not in KERNEL_BUILDS:
     raise ValueError(f"HYDROFTC_KERNEL_BUILD={KERNEL_BUILD!r}: not one of {KERNEL_BUILDS}")
 # LLVM level of a kernel's module passes: "run" keeps numba's (NUMBA_OPT, default 3)
 KERNEL_OPT = None if KERNEL_BUILD == "run" else 1
+# Which bundled estimators a kernel holds (``HYDROFTC_KERNEL_SET``; `engine.runner.
+# kernel_estimators`): "used" (the "run" build's default) those the scenario's variants
+# use, so a case-1 run compiles two of the four (cold compile 31 -> 19 s CPU, measured);
+# "all" (the "compile" build's) every bundled one: one kernel per arm structure, for work
+# that runs many scenarios briefly (the test suite).
+KERNEL_SETS = ("used", "all")
+KERNEL_SET = os.environ.get("HYDROFTC_KERNEL_SET", "used" if KERNEL_BUILD == "run" else "all")
+if KERNEL_SET not in KERNEL_SETS:
+    raise ValueError(f"HYDROFTC_KERNEL_SET={KERNEL_SET!r}: not one of {KERNEL_SETS}")
 _opt_lock = threading.Lock()
 
 

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import xarray as xr
 
+from .. import _jit
 from .._jit import kernel_compile
 from ..control.fbsmc import X3D_DOT_METHODS, FbsmcGains
 from ..control.ik import solve_ik
@@ -187,14 +188,33 @@ class SimulationSetup:
     def estimator_params(self, variant: str, name: str | None = None):
         """The parameters of estimator ``name`` (default: the variant's) in its input."""
         name = self.scenario.variants[variant].estimator if name is None else name
+        if name not in self.estimators:
+            raise KeyError(f"estimator {name!r} is not in this kernel's set {self.estimators} "
+                           "(build_setup(..., estimators=...) adds it)")
         return self.inputs[variant].est_params[self.estimators.index(name)]
 
 
+def kernel_estimators(used, policy: str | None = None) -> tuple[str, ...]:
+    """The estimator set of a kernel that runs the estimators ``used`` (names): the bundled
+    ones in `kernel.ESTIMATOR_SET` order, all of them or only those used (``policy``,
+    default `hydroftc._jit.KERNEL_SET`), then the plug-ins among ``used``, sorted. A
+    smaller set compiles faster; each distinct set is its own kernel (cached)."""
+    used = set(used)
+    policy = _jit.KERNEL_SET if policy is None else policy
+    if policy not in _jit.KERNEL_SETS:
+        raise ValueError(f"policy: {policy!r} is not one of {_jit.KERNEL_SETS}")
+    bundled = tuple(e for e in K.ESTIMATOR_SET if policy == "all" or e in used)
+    return bundled + tuple(sorted(used - set(K.ESTIMATOR_SET)))
+
+
 def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = None,
-                variant: str | None = None, kernel: str = "generated") -> SimulationSetup:
+                variant: str | None = None, kernel: str = "generated",
+                estimators=None) -> SimulationSetup:
     """Everything a run needs. kernel: "generated" (the closed loop over the straight-line
     physics of the arm's structure, `hydroftc.engine.codegen.generated_kernel`) or
-    "generic" (the same stages over the generic engine physics, for any arm)."""
+    "generic" (the same stages over the generic engine physics, for any arm).
+    ``estimators``: names the kernel holds besides the variants' own (`kernel_estimators`:
+    a batch passes the union of its points, so they share one kernel)."""
     if kernel not in KERNELS:
         raise ValueError(f"kernel: {kernel!r} is not one of {KERNELS}")
     sc = with_time(sc, dt=dt, t_end=t_end, arm_checks=False)
@@ -247,9 +267,10 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
     faults = _fault_table(sc, model.joint_names)
     inputs = {}
     names = [variant] if variant is not None else list(sc.variants)
-    # the kernel's estimator set: the bundled ones, then the plug-ins the variants use
-    plugins = sorted({sc.variants[v].estimator for v in names} - set(K.ESTIMATOR_SET))
-    est_set = K.ESTIMATOR_SET + tuple(plugins)
+    # the kernel's estimator set: of all the scenario's variants (one kernel per scenario,
+    # whichever variant runs) and of `estimators` (a batch's union)
+    est_set = kernel_estimators({v.estimator for v in sc.variants.values()}
+                                | set(estimators or ()))
     specs = [get_estimator(e) for e in est_set]
     est_states = {}
     for name in names:
@@ -463,10 +484,12 @@ def to_dataset(setup: SimulationSetup, results: dict) -> xr.Dataset:
 
 def simulate(scenario: Scenario | str, *, dt: float | None = None, t_end: float | None = None,
              variant: str | None = None,
-             progress: Callable[[str, float], None] | None = None) -> xr.Dataset:
-    """Run the scenario's variants (or one) and return the results as a Dataset."""
+             progress: Callable[[str, float], None] | None = None,
+             estimators=None) -> xr.Dataset:
+    """Run the scenario's variants (or one) and return the results as a Dataset.
+    ``estimators``: more estimators for its kernel to hold (`build_setup`)."""
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    setup = build_setup(sc, dt=dt, t_end=t_end, variant=variant)
+    setup = build_setup(sc, dt=dt, t_end=t_end, variant=variant, estimators=estimators)
     results = {}
     for name in setup.inputs:
         cb = (lambda f, _n=name: progress(_n, f)) if progress is not None else None
@@ -493,18 +516,18 @@ class _Cancelled(Exception):
     """Raised between kernel chunks in a batch's worker thread after an interrupt."""
 
 
-def _simulate_one(sc, dt, t_end, finish, stop):
+def _simulate_one(sc, dt, t_end, finish, stop, estimators):
     def check(_name, _f):
         if stop.is_set():
             raise _Cancelled
 
     t0 = _time.perf_counter()
-    ds = simulate(sc, dt=dt, t_end=t_end, progress=check)
+    ds = simulate(sc, dt=dt, t_end=t_end, progress=check, estimators=estimators)
     res = ds if finish is None else finish(ds)
     return res, _time.perf_counter() - t0
 
 
-def _iter_threads(scs, dt, t_end, workers, finish):
+def _iter_threads(scs, dt, t_end, workers, finish, estimators):
     import threading
     from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 
@@ -513,7 +536,7 @@ def _iter_threads(scs, dt, t_end, workers, finish):
         for i, sc in enumerate(scs):
             t0 = _time.perf_counter()
             try:
-                res, sec = _simulate_one(sc, dt, t_end, finish, stop)
+                res, sec = _simulate_one(sc, dt, t_end, finish, stop, estimators)
             except Exception as err:  # noqa: BLE001 (handed to the caller)
                 res, sec = err, _time.perf_counter() - t0
             yield i, res, sec
@@ -521,7 +544,7 @@ def _iter_threads(scs, dt, t_end, workers, finish):
     ex = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="hydroftc-batch")
     finished = False
     try:
-        pending = {ex.submit(_simulate_one, sc, dt, t_end, finish, stop): i
+        pending = {ex.submit(_simulate_one, sc, dt, t_end, finish, stop, estimators): i
                    for i, sc in enumerate(scs)}
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -536,7 +559,7 @@ def _iter_threads(scs, dt, t_end, workers, finish):
         ex.shutdown(wait=finished, cancel_futures=True)
 
 
-def _iter_prange(scs, dt, t_end, workers, finish):
+def _iter_prange(scs, dt, t_end, workers, finish, estimators):
     import numba
     from numba.typed import List
 
@@ -545,7 +568,7 @@ def _iter_prange(scs, dt, t_end, workers, finish):
     for i, sc in enumerate(scs):
         t0 = _time.perf_counter()
         try:
-            setups[i] = build_setup(sc, dt=dt, t_end=t_end)
+            setups[i] = build_setup(sc, dt=dt, t_end=t_end, estimators=estimators)
         except Exception as err:  # noqa: BLE001
             yield i, err, _time.perf_counter() - t0
             continue
@@ -606,13 +629,14 @@ def iter_batch(scenarios, *, dt: float | None = None, t_end: float | None = None
     in the caller, or the generator closed), the queued points are dropped and those in
     flight stop at their next kernel chunk.
     Points sharing an arm structure share one compiled kernel (compiled or loaded from
-    numba's cache once per process)."""
+    numba's cache once per process), which holds the estimators of all the points."""
     if method not in BATCH_METHODS:
         raise ValueError(f"method: {method!r} is not one of {BATCH_METHODS}")
     workers = max(1, int(workers or 1))
     scs = [_scenario(s) for s in scenarios]
+    estimators = {v.estimator for sc in scs for v in sc.variants.values()}
     it = _iter_threads if method == "threads" else _iter_prange
-    yield from it(scs, dt, t_end, workers, finish)
+    yield from it(scs, dt, t_end, workers, finish, estimators)
 
 
 def simulate_batch(scenarios, *, dt: float | None = None, t_end: float | None = None,
