@@ -214,7 +214,7 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
     physics of the arm's structure, `hydroftc.engine.codegen.generated_kernel`) or
     "generic" (the same stages over the generic engine physics, for any arm).
     ``estimators``: names the kernel holds besides the variants' own (`kernel_estimators`:
-    a batch passes the union of its points, so they share one kernel)."""
+    a batch passes the union of its points' bundled ones, so they share one kernel)."""
     if kernel not in KERNELS:
         raise ValueError(f"kernel: {kernel!r} is not one of {KERNELS}")
     sc = with_time(sc, dt=dt, t_end=t_end, arm_checks=False)
@@ -629,12 +629,16 @@ def iter_batch(scenarios, *, dt: float | None = None, t_end: float | None = None
     in the caller, or the generator closed), the queued points are dropped and those in
     flight stop at their next kernel chunk.
     Points sharing an arm structure share one compiled kernel (compiled or loaded from
-    numba's cache once per process), which holds the estimators of all the points."""
+    numba's cache once per process), which holds the bundled estimators of all the
+    points."""
     if method not in BATCH_METHODS:
         raise ValueError(f"method: {method!r} is not one of {BATCH_METHODS}")
     workers = max(1, int(workers or 1))
     scs = [_scenario(s) for s in scenarios]
-    estimators = {v.estimator for sc in scs for v in sc.variants.values()}
+    # the points' bundled estimators, so points of one arm structure share one kernel (a
+    # plug-in stays with its own points: its make need not suit the others)
+    estimators = {v.estimator for sc in scs for v in sc.variants.values()} \
+        & set(K.ESTIMATOR_SET)
     it = _iter_threads if method == "threads" else _iter_prange
     yield from it(scs, dt, t_end, workers, finish, estimators)
 
