@@ -65,6 +65,9 @@ def test_loop_allocates_nothing_per_step(setup, variant):
     assert counts[0] == counts[1] == (0, 0)
 
 
+# slow tier: compiling a caller of the loop links the loop's IR into it and optimises it
+# again (about 15 s), the cost of the prange entry point's compile too
+@pytest.mark.slow
 def test_a_counting_caller_gets_every_reference_back(setup):
     """A compiled caller with NRT on (as `run_batch`) wraps each array in a meminfo and
     releases it after the call: if the loop kept or leaked a reference, the meminfos of
