@@ -218,6 +218,12 @@ def _hyd(p, j, col):
 
 
 @jit_stage
+def _wall_on(params):
+    """Whether the environment of ``params`` (the plant's or the nominal model's) has a wall."""
+    return params[int(params[P_WALL]) + E_ON] != 0.0
+
+
+@jit_stage
 def _plant_outputs(inp, buf, x):
     """End-effector position X (3,) m and contact force F (3,) N of the plant state x (views
     into the plant work; also leaves V and J there)."""
@@ -254,11 +260,10 @@ def _sense(inp, buf, k, t, h, fd_on, y, fm, f1, f2):
     """
     x = buf.x
     n = y.shape[0]
-    p = inp.p
-    if p[int(p[P_WALL]) + E_ON] != 0.0:
+    if _wall_on(inp.p):
         _, F = _plant_outputs(inp, buf, x)
     else:  # no wall: F = 0, which the plant leaves in its work (skips kinematics and fk)
-        oF = int(p[W_F])
+        oF = int(inp.p[W_F])
         F = buf.wp[oF:oF + 3]
     in_contact = F[0] != 0.0 or F[1] != 0.0 or F[2] != 0.0
     nb_fault_values(inp.faults, buf.fault_state, t, h, fd_on, in_contact, f1, f2, buf.fp)
@@ -354,9 +359,9 @@ def model_wall_force(p_m, wm, q, out):
     model force of (38); plug-in estimators call it too: `hydroftc.estimation.hybrid`)."""
     for k in range(3):
         out[k] = 0.0
-    ow = int(p_m[P_WALL])
-    if p_m[ow + E_ON] == 0.0:
+    if not _wall_on(p_m):
         return
+    ow = int(p_m[P_WALL])
     kinematics(p_m, wm, q)
     fk(p_m, wm)
     ox = int(p_m[W_X])
