@@ -41,9 +41,10 @@ in the process with the runtime on (for a Python caller) keeps that overload, an
 disk cache does not key by the flag either: either version serves either caller, which is
 safe as long as only the stages return arrays (their arguments are borrowed either way;
 `tests/test_kernel_memory.py` checks it on the sources). Arrays from Python arrive
-without a meminfo, and a caller that counts (``run_batch``) lends its references. ``jit_plugin`` (``_nrt=True``) is the trampoline
-through which the loop calls a plug-in estimator's step (`hydroftc.engine.codegen`
-writes one per plug-in), so a plug-in may allocate. ``_nrt`` is a private numba option
+without a meminfo, and a caller that counts (``run_batch``) lends its references.
+``jit_plugin`` (``_nrt=True``) is the trampoline through which the loop calls a plug-in
+estimator's step (`hydroftc.engine.codegen` writes one per plug-in), so a plug-in may
+allocate. ``_nrt`` is a private numba option
 (numba's own tests and maintainers use it); `tests/test_kernel_memory.py` checks that it
 is in effect and that no reference is lost.
 
@@ -98,7 +99,8 @@ if KERNEL_BUILD not in KERNEL_BUILDS:
 KERNEL_OPT = None if KERNEL_BUILD == "run" else 1
 # Which bundled estimators a kernel holds (``HYDROFTC_KERNEL_SET``; `engine.runner.
 # kernel_estimators`): "used" (the "run" build's default) those the scenario's variants
-# use, so a case-1 run compiles two of the four (cold compile 31 -> 19 s CPU, measured);
+# use, so a case-1 run compiles three of the four, no EKF (cold compile 25-44 % shorter,
+# 18.7-29.6 s CPU in three windows of the shared 2-core machine: docs/performance.md);
 # "all" (the "compile" build's) every bundled one: one kernel per arm structure, for work
 # that runs many scenarios briefly (the test suite).
 KERNEL_SETS = ("used", "all")
