@@ -19,9 +19,11 @@ counting (41 % of a case-1 step) was found: docs/performance.md, "Sixth stop".
 from __future__ import annotations
 
 import argparse
+import collections
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -64,17 +66,17 @@ def write_perf_map() -> int:
     with open(f"/tmp/perf-{os.getpid()}.map", "w") as out:
         for lib, obj in _LIBRARIES:
             syms = _symbols(obj)
-            base = None
+            # a symbol defined in several libraries (NRT helpers, linked-in callees)
+            # resolves to one of them: the load address is the one most symbols agree on
+            bases = collections.Counter()
             for off, _, name in syms:
-                if not name.startswith("_ZN"):  # NRT_* helpers resolve to another library
-                    continue
                 try:
-                    base = lib.get_pointer_to_function(name) - off
-                    break
+                    bases[lib.get_pointer_to_function(name) - off] += 1
                 except Exception:
                     continue
-            if base is None:
+            if not bases:
                 continue
+            base = bases.most_common(1)[0][0]
             for off, size, name in syms:
                 out.write(f"{base + off:x} {size:x} {name[:300]}\n")
                 count += 1
@@ -123,7 +125,8 @@ def main(argv=None) -> None:
         subprocess.run([sys.executable, *sys.argv], check=True)
         return
     print(f"perf map: {write_perf_map()} symbols of {len(_LIBRARIES)} numba libraries")
-    data = tempfile.mktemp(suffix=".perf.data")
+    fd, data = tempfile.mkstemp(suffix=".perf.data")
+    os.close(fd)
     buf = _buffers(setup, inp)
     rec = subprocess.Popen(["perf", "record", "-q", "-o", data, "-p", str(os.getpid())],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -131,7 +134,7 @@ def main(argv=None) -> None:
     t0 = time.perf_counter()
     setup.loop(inp, buf, 0, setup.n_steps + 1, 0)
     wall = time.perf_counter() - t0
-    rec.send_signal(subprocess.signal.SIGINT)
+    rec.send_signal(signal.SIGINT)
     rec.wait()
     print(f"{args.scenario} {args.variant}: {setup.n_steps} steps, "
           f"{wall / setup.n_steps * 1e6:.3f} us/step (under perf)")
