@@ -41,6 +41,7 @@ the intended double pole ``(s + w)^2``. See docs/paper-deviations.md.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -110,6 +111,7 @@ class EsoDiscrete(NamedTuple):
     c: np.ndarray  # (n,) eta_f1 / sigma1
     kf2: np.ndarray  # (3,) eta_f2 / sigma1^3
     kf3: np.ndarray  # (3,) eta_f3 / sigma1^3 (zeros without the sign term)
+    decay2: np.ndarray  # (3,) exp(-kf2 h): the force part's decay over one step
     Phi_l: np.ndarray  # (n, 2, 2) leakage ESO
     Gam_l: np.ndarray  # (n, 2, 2) inputs [x3, f + g u]
     h: float
@@ -141,9 +143,13 @@ def discretise_eso(g: EsoGains, lg: LeakageGains, h: float) -> EsoDiscrete:
         Al = np.array([[-2 * w, -1.0], [w**2, 0.0]])
         Bl = np.array([[2 * w, 1.0], [-(w**2), 0.0]])
         Phi_l[j], Gam_l[j] = zoh(Al, Bl, h)
+    kf2 = g.eta_f2 / g.sigma1**3
     kf3 = np.zeros(3) if g.eta_f3 is None else g.eta_f3 / g.sigma1**3
-    return EsoDiscrete(Phi, Gam, g.eta_f1 / g.sigma1, g.eta_f2 / g.sigma1**3, kf3, Phi_l,
-                       Gam_l, float(h))
+    # math.exp: the C library's exp, which compiled code calls too (bit for bit the value
+    # the step computed each sample before; a constant, so computed once here)
+    decay2 = np.array([math.exp(-k * float(h)) for k in kf2])
+    return EsoDiscrete(Phi, Gam, g.eta_f1 / g.sigma1, kf2, kf3, decay2, Phi_l, Gam_l,
+                       float(h))
 
 
 
@@ -168,7 +174,7 @@ def nb_eso_step(P, z, zf2, y, acc, fm, f_model):
         target = fm[k] - f_model[k]  # xf2_hat value that makes F_m_hat = F_m
         e0 = zf2[k] - target
         kk = P.kf2[k]
-        decay = np.exp(-kk * P.h)
+        decay = P.decay2[k]
         if P.kf3[k] > 0.0:
             r = P.kf3[k] / kk
             mag = (abs(e0) + r) * decay - r
