@@ -136,3 +136,38 @@ def test_step_with_precomputed_line_gains_is_bit_identical(order):
         nb_levant_step(za, f, dt, L, lam)
         nb_levant_step_gains(zb, f, dt, g)
         assert np.array_equal(za, zb), k
+
+
+def test_line_power_is_the_homogeneous_power():
+    """`_line_power(a, p)` is ``a^((p-1)/p)``. For p = 2 it is the square root, rounded
+    correctly (checked exactly, in rationals), and within one unit in the last place of
+    the C library's ``pow(a, 0.5)`` that it replaced; p >= 3 is that pow itself; p = 1
+    gives 1."""
+    from fractions import Fraction
+
+    from numba import njit
+
+    from hydroftc.estimation.levant import _line_power
+
+    @njit
+    def worst_ulps(x, p, e):
+        # e is a run-time argument: a literal 0.5 would let LLVM turn pow into sqrt itself
+        worst = 0.0
+        for v in x:
+            r = _line_power(v, p)
+            ref = v ** e
+            d = abs(r - ref) / max(np.spacing(ref), 5e-324)
+            worst = max(worst, d)
+        return worst
+
+    rng = np.random.default_rng(7)
+    a = rng.random(400_000) * np.exp(rng.uniform(-40.0, 5.0, 400_000))
+    a = np.concatenate([a, [0.0, 1.0, 4.0, 1e-300, 5e-324, 1e300]])
+    assert worst_ulps(a, 2, 0.5) <= 1.0
+    assert worst_ulps(a, 3, 2.0 / 3.0) == 0.0
+    assert worst_ulps(a, 5, 4.0 / 5.0) == 0.0
+    for v in a[:300]:
+        r = _line_power(float(v), 2)
+        half = Fraction(float(np.spacing(r))) / 2
+        assert (Fraction(r) - half) ** 2 <= Fraction(float(v)) <= (Fraction(r) + half) ** 2
+    assert _line_power(0.3, 1) == 1.0
