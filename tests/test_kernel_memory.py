@@ -110,11 +110,10 @@ def _returned_views(fn: ast.FunctionDef) -> list[str]:
 
 
 def test_only_stages_return_arrays():
-    """A function that both Python and the loop call is compiled with the runtime on or off,
-    whichever came first (numba's in-memory overloads and its disk cache key by signature,
-    not by that flag): either version must be safe for either caller. Arrays taken as
-    arguments are borrowed either way; a returned view is not (a counting caller would
-    release a reference that a callee without the runtime never took). So only the stages
+    """Functions without the runtime are called by callers that count references (Python,
+    `run_batch`, `jit_alloc` and `jit_plugin` functions). Arrays taken as arguments are
+    borrowed either way; a returned view is not (a counting caller would release a
+    reference that a callee without the runtime never took). So only the stages
     (`jit_stage`: compiled callers without the runtime, always) may return a view."""
     root = Path(K.__file__).parents[1]
     checked, offenders = 0, []
@@ -123,7 +122,8 @@ def test_only_stages_return_arrays():
             if not isinstance(fn, ast.FunctionDef):
                 continue
             decos = {ast.unparse(d) for d in fn.decorator_list}
-            if not decos & {"jit", "jit_inline", "jit_entry", "jit_plugin", "jit_loop"}:
+            if not decos & {"jit", "jit_alloc", "jit_inline", "jit_entry", "jit_plugin",
+                            "jit_loop"}:
                 continue
             checked += 1
             offenders += [f"{path.name}:{fn.name} returns {v}" for v in _returned_views(fn)]
@@ -132,3 +132,30 @@ def test_only_stages_return_arrays():
     # the check sees what it is meant to see
     bad = ast.parse("def f(a, b, c, u):\n    c[0] = u\n    return a[1:], b.x, c, u").body[0]
     assert _returned_views(bad) == ["a[1:]", "b.x", "c"]
+
+
+def test_every_compiled_function_states_the_runtime_flag():
+    """Every numba function of the package sets ``_nrt`` itself: off, except the few that
+    allocate (`jit_alloc`) and the parallel entry point (prange needs the runtime). Left
+    unset, numba gives a callee the flag of whichever caller compiles it first, and
+    neither its overloads nor its disk cache key by the flag: a function that a Python
+    caller compiled first (runtime on) then served the loop with reference counting
+    (measured: the gravity EKF 15-20 % slower per step, depending on what ran first)."""
+    import importlib
+    import pkgutil
+
+    from numba.core.registry import CPUDispatcher
+
+    import hydroftc
+
+    runtime_on = {"hydroftc.engine.kernel.initial_bias", "hydroftc.engine.kernel.run_batch",
+                  "hydroftc.estimation.hybrid._ekf_block"}
+    flags = {}
+    for mod in pkgutil.walk_packages(hydroftc.__path__, "hydroftc."):
+        m = importlib.import_module(mod.name)
+        for name, obj in vars(m).items():
+            if isinstance(obj, CPUDispatcher) and obj.py_func.__module__ == m.__name__:
+                flags[f"{m.__name__}.{name}"] = obj.targetoptions.get("_nrt")
+    assert len(flags) > 80
+    assert runtime_on <= set(flags)
+    assert {k: v for k, v in flags.items() if v is not (k in runtime_on)} == {}

@@ -29,22 +29,26 @@ the loop runs without reference counting (below), "run" 0.92 / 0.87-0.90 / 2.20 
 bit-identical (no fast-math: LLVM may not reassociate). A generated kernel's module name
 includes the build, so numba caches each build apart.
 
-**Without numba's runtime** (``_nrt=False``): ``jit_loop`` (the kernel's ``run_loop``) and
-``jit_stage`` compile without NRT, numba's reference counting. Every array view and every
-array taken out of a named tuple otherwise costs an atomic incref / decref pair (a call
-that numba's pruning pass leaves in place across the stages' branches): perf put 40 % of
-a case-1 step in ``NRT_incref`` / ``NRT_decref``; without them the step took 0.49-0.58x
-the time and the cold compile of the ``run`` build went 42 -> 29 s (docs/performance.md).
-The flag is inherited by the functions numba compiles for the loop (physics, estimators,
-faults), where it then refuses an allocation at compile time. A function already compiled
-in the process with the runtime on (for a Python caller) keeps that overload, and numba's
-disk cache does not key by the flag either: either version serves either caller, which is
-safe as long as only the stages return arrays (their arguments are borrowed either way;
-`tests/test_kernel_memory.py` checks it on the sources). Arrays from Python arrive
-without a meminfo, and a caller that counts (``run_batch``) lends its references.
-``jit_plugin`` (``_nrt=True``) is the trampoline through which the loop calls a plug-in
-estimator's step (`hydroftc.engine.codegen` writes one per plug-in), so a plug-in may
-allocate. ``_nrt`` is a private numba option
+**Without numba's runtime** (``_nrt=False``): ``jit``, ``jit_inline``, ``jit_loop`` (the
+kernel's ``run_loop``) and ``jit_stage`` compile without NRT, numba's reference counting.
+Every array view and every array taken out of a named tuple otherwise costs an atomic
+incref / decref pair (a call that numba's pruning pass leaves in place across the stages'
+branches): perf put 40 % of a case-1 step in ``NRT_incref`` / ``NRT_decref``; without them
+the step took 0.49-0.58x the time and the cold compile of the ``run`` build went 42 -> 29 s
+(docs/performance.md). numba refuses an allocation in such a function at compile time.
+The flag is set on every decorator, not left to numba's inheritance from the caller:
+a callee takes the flag of whoever compiles it first, and neither numba's overloads nor
+its disk cache key by it, so a function that a Python caller (a test) compiled first with
+the runtime on then served the loop with reference counting, measured 2.2-2.4 instead of
+1.9-2.0 us/step for the gravity EKF (docs/performance.md, "Seventh stop"). Code that
+allocates uses ``jit_alloc`` (runtime on): `kernel.initial_bias`, the hybrid estimator's
+EKF block, and ``hydroftc.estimation.jit``, the decorator for plug-in estimators, which
+may allocate. Arrays from Python arrive without a meminfo, and a caller that counts
+(``run_batch``, a ``jit_alloc`` function) lends its references; a function without the
+runtime must not return a view to such a caller, so only the stages return arrays
+(`tests/test_kernel_memory.py` checks it on the sources). ``jit_plugin`` (``_nrt=True``)
+is the trampoline through which the loop calls a plug-in estimator's step
+(`hydroftc.engine.codegen` writes one per plug-in). ``_nrt`` is a private numba option
 (numba's own tests and maintainers use it); `tests/test_kernel_memory.py` checks that it
 is in effect and that no reference is lost.
 
@@ -61,12 +65,13 @@ import numba as nb
 from numba.core import config
 from numba.core.registry import CPUDispatcher
 
-jit = nb.njit(cache=True, nogil=True, error_model="numpy")
-jit_inline = nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+jit = nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+jit_alloc = nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=True)
+jit_inline = nb.njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
 jit_entry = jit
 jit_loop = nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 jit_plugin = nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=True)
-jit_parallel = nb.njit(cache=True, nogil=True, error_model="numpy", parallel=True)
+jit_parallel = nb.njit(cache=True, nogil=True, error_model="numpy", parallel=True, _nrt=True)
 
 
 class StageDispatcher(CPUDispatcher):

@@ -443,7 +443,7 @@ def generate_source(p: np.ndarray, *, fastmath: bool = False) -> str:
         "",
         f"STRUCTURE = {structure_key(p)!r}",
         "",
-        "jit = njit(cache=True, nogil=True, error_model=\"numpy\""
+        "jit = njit(cache=True, nogil=True, error_model=\"numpy\", _nrt=False"
         + (', fastmath={"contract", "arcp"})' if fastmath else ")"),
         "",
     ]

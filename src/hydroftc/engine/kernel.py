@@ -60,7 +60,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import prange
 
-from hydroftc._jit import jit, jit_inline, jit_loop, jit_parallel, jit_stage
+from hydroftc._jit import jit, jit_alloc, jit_inline, jit_loop, jit_parallel, jit_stage
 from hydroftc._linalg import cholesky_apply, cholesky_factor
 from hydroftc.control.fbsmc import nb_sign
 from hydroftc.control.ik import nb_dls_solve
@@ -871,11 +871,12 @@ def _save_row(sense_in, sense_buf, b, sig, ax, eout, u, mem, zl, out, row, mode)
     out[row, b[S.S_FDET]] = eout.force_flag[0]
 
 
-@jit
+@jit_alloc
 def initial_bias(p, w, q):
     """``kinematics`` at q, then ``bias`` at qd = 0 into w's H block: G(q) for the initial
     pressures (`hydroftc.engine.runner.build_setup`), with this module's physics (compiled
-    for the loop anyway). Callable from Python, unlike the stages."""
+    for the loop anyway). Callable from Python, unlike the stages; allocates its zero
+    velocity, hence numba's runtime on (`hydroftc._jit.jit_alloc`)."""
     kinematics(p, w, q)
     bias(p, w, np.zeros(q.shape[0]))
 

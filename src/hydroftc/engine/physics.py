@@ -26,9 +26,9 @@ LDL^T factorisation (no square roots).
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
+from .._jit import jit
 from ..model.arm import (
     L_A,
     L_CA,
@@ -116,8 +116,6 @@ __all__ = [
     "wall_force",
     "plant_outputs", "plant_rhs", "rk4_step", "controller_terms", "model_acceleration",
 ]
-
-jit = nb.njit(cache=True, nogil=True, error_model="numpy")
 
 # Scalar functions with a branch on a run-time value: the code generator emits calls to them.
 BRANCHING_PRIMITIVES = ("_signed_root", "_root_select", "_root_select_ge", "_saturate",

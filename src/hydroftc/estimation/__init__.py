@@ -2,7 +2,7 @@
 and the project's own jump-hold observer and gravity-referenced EKF; the estimator
 interface through which a user adds one (`register_estimator`, docs/estimators.md)."""
 
-from .._jit import jit as jit
+from .._jit import jit_alloc as jit  # plug-in steps may allocate (docs/estimators.md)
 from .detector import JumpHoldGains as JumpHoldGains
 from .ekf import EkfGains as EkfGains
 from .eso import EsoGains as EsoGains

@@ -46,7 +46,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, jit_alloc
 from ..engine.kernel import model_wall_force
 from ..engine.layout import W_FLAG, W_H
 from ..engine.physics import ldl_solve, model_acceleration
@@ -235,10 +235,11 @@ def _gain(Pm, hrow, g, r):
     return s
 
 
-@jit
+@jit_alloc
 def _ekf_block(P_, S, p_m, wm):
     """Predict the EKF over one block (period H) with the block-mean inputs, then update
-    with the block mean of ``y - f_a`` (joints that were gated, stuck: skipped)."""
+    with the block mean of ``y - f_a`` (joints that were gated, stuck: skipped). Allocates
+    (copies of the state and its Jacobian), hence numba's runtime on (`jit_alloc`)."""
     n = S.fa.shape[0]
     N = 4 * n + 1
     nb = S.blk[0]
