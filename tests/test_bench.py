@@ -166,22 +166,39 @@ def test_catalogue_is_deterministic_and_covers_every_class(machine):
                for pt in pts)
 
 
-def test_bench_cli_writes_scoreboard_and_heatmap(tmp_path):
+def _bench_cli(tmp_path, *estimators):
     out = tmp_path / "b"
+    opts = [a for e in estimators for a in ("--estimator", e)]
     r = CliRunner().invoke(app, ["bench", "faults", "--machine", "case1", "--runs", "1",
                                  "--t-end", "0.2", "--seed", "1", "--workers", "1",
-                                 "--out", str(out)])
+                                 "--out", str(out), *opts])
     assert r.exit_code == 0, r.output
     board = pd.read_csv(out / "scoreboard.csv")
-    assert len(board) == 4 * len(CLASSES["case1"])
-    assert set(board["estimator"]) == {"paper_eso", "jump_hold", "gravity_ekf", "hybrid"}
+    names = estimators or ("paper_eso", "jump_hold", "gravity_ekf", "hybrid")
+    assert len(board) == len(names) * len(CLASSES["case1"])
+    assert set(board["estimator"]) == set(names)
     ff = board[board["class"] == "fault_free"]
     assert ff["missed_rate"].isna().all()
     assert (out / "heatmap.png").stat().st_size > 1000
     assert "| enc_stuck |" in r.output
+    return board
+
+
+def test_bench_cli_writes_scoreboard_and_heatmap(tmp_path):
+    """The bundled estimators only: their kernel is the one the rest of the suite compiles
+    for this arm (the default set adds the hybrid plug-in, a kernel of its own: below)."""
+    _bench_cli(tmp_path, "paper_eso", "jump_hold", "gravity_ekf")
     r2 = CliRunner().invoke(app, ["bench", "faults", "--machine", "nope", "--out",
                                   str(tmp_path / "c")])
     assert r2.exit_code == 2 and "--machine" in r2.output
+
+
+@pytest.mark.slow  # the hybrid kernel (a plug-in set of its own): a whole cold compile
+def test_bench_cli_default_estimators_include_the_hybrid(tmp_path):
+    from hydroftc.bench import DEFAULT_ESTIMATORS
+
+    board = _bench_cli(tmp_path)
+    assert set(board["estimator"]) == set(DEFAULT_ESTIMATORS)
 
 
 def test_bench_estimator_option_picks_variants_and_marks_the_oracle(tmp_path):
