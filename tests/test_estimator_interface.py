@@ -266,9 +266,14 @@ def test_kernel_estimators_hold_the_bundled_ones_used_or_all_then_the_plug_ins()
 
 def test_a_kernel_with_fewer_estimators_gives_the_same_run(monkeypatch):
     """The "used" policy (the run build's default) compiles a kernel with only the
-    estimators a scenario uses: its dispatch indices differ from the full set's, its
-    results must not (every signal equal to the last bit)."""
+    estimators a scenario uses and, for a joint-mode scenario, without the task-mode outer
+    loop: its dispatch indices differ from the full set's, its results must not (every
+    signal equal to the last bit); a task-mode input on it raises instead of running."""
+    import sys
+
     from hydroftc import _jit
+    from hydroftc.engine import codegen
+    from hydroftc.engine.runner import _buffers
 
     sc = load_scenario("case1").replace(**{"time.t_end": 0.3, "noise.encoder_deg": 0.02})
     sc = sc.model_copy(update={"variants": {"ftc_paper": sc.variants["ftc_paper"]}})
@@ -284,3 +289,16 @@ def test_a_kernel_with_fewer_estimators_gives_the_same_run(monkeypatch):
         np.testing.assert_array_equal(a[v].values, b[v].values)
     with pytest.raises(KeyError, match="gravity_ekf"):
         small.estimator_params("ftc_paper", "gravity_ekf")
+    # case 1 is joint mode: the small kernel has no outer loop, the full one has
+    def module(setup):
+        return sys.modules[setup.loop.py_func.__module__]
+
+    assert module(full).OUTER_LOOP is True and module(small).OUTER_LOOP is False
+    call = "code = _outer_loop("  # the call in run_loop (the stage is still defined)
+    assert call in codegen.kernel_source(None, ("paper_eso",))
+    assert call not in codegen.kernel_source(None, ("paper_eso",), False)
+    inp = small.inputs["ftc_paper"]
+    cfg = inp.config.copy()
+    cfg[K.C_MODE] = K.MODE_TASK
+    with pytest.raises(ValueError, match="joint mode"):
+        K.run_kernel(inp._replace(config=cfg), _buffers(small, inp), 0, 1, 0, small.loop)

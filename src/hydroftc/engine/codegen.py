@@ -529,6 +529,8 @@ def _package_hash() -> str:
 
 KERNEL_ESTIMATE_BEGIN = "            # ---- estimator dispatch (a generated kernel replaces this block"
 KERNEL_ESTIMATE_END = "            # ---- end of estimator dispatch ----"
+KERNEL_OUTER_BEGIN = "            # ---- outer loop (task mode; a kernel for joint mode drops"
+KERNEL_OUTER_END = "            # ---- end of outer loop ----"
 KERNEL_IMPORTS_BEGIN = "# ---- plug-in estimator imports (a kernel for a set with plug-ins"
 KERNEL_IMPORTS_END = "# ---- end of plug-in estimator imports ----"
 
@@ -590,17 +592,29 @@ def _estimators_hash(estimators) -> str:
     return h.hexdigest()
 
 
-def kernel_source(p: np.ndarray | None, estimators=None) -> str:
+def _without_outer_loop(text: str) -> str:
+    """`hydroftc.engine.kernel`'s text for joint-mode scenarios: no task-mode outer loop
+    (PB-IC and the IK are not compiled: about 2 s of a cold compile), ``OUTER_LOOP = False``
+    (`kernel.run_kernel` refuses a task-mode input)."""
+    text = _replace_block(text, KERNEL_OUTER_BEGIN, KERNEL_OUTER_END,
+                          "            # (no outer loop: a kernel for joint-mode scenarios)")
+    return text.replace("\nOUTER_LOOP = True\n", "\nOUTER_LOOP = False\n", 1)
+
+
+def kernel_source(p: np.ndarray | None, estimators=None, outer_loop: bool = True) -> str:
     """Source of the generated kernel module for the structure of ``p``: the straight-line
     physics of `generate_source`, then the text of `hydroftc.engine.kernel` without its
     block of generic physics imports, so its stages call the functions above; with
-    ``estimators`` (a set other than the bundled one), its dispatch block for that set.
+    ``estimators`` (a set other than the bundled one), its dispatch block for that set;
+    without ``outer_loop``, no task-mode outer loop (`_without_outer_loop`).
     ``p = None``: the generic kernel's text with that dispatch (generic physics)."""
     from . import kernel
 
     text = Path(kernel.__file__).read_text()
     if estimators is not None and tuple(estimators) != kernel.ESTIMATOR_SET:
         text = _with_estimators(text, estimators)
+    if not outer_loop:
+        text = _without_outer_loop(text)
     if KERNEL_BUILD == "compile":  # the estimator steps as real calls (hydroftc._jit)
         text = text.replace("\n@jit_inline\n", "\n@jit_stage\n")
     if p is None:
@@ -616,22 +630,24 @@ def kernel_source(p: np.ndarray | None, estimators=None) -> str:
 
 
 def kernel_module(p: np.ndarray, p_m: np.ndarray | None = None, estimators=None, *,
-                  generated: bool = True) -> types.ModuleType:
+                  generated: bool = True, outer_loop: bool = True) -> types.ModuleType:
     """The kernel module for plant parameters ``p`` and the estimator set ``estimators``
     (default: the bundled `kernel.ESTIMATOR_SET`): `generated_kernel` when ``generated``,
-    else the generic `hydroftc.engine.kernel` itself (bundled set, ``run`` build) or its
-    copy (written to `cache_dir` like a generated kernel) with the set's dispatch block, or
-    in the ``compile`` build with the estimator steps as calls (`kernel_source`)."""
+    else the generic `hydroftc.engine.kernel` itself (bundled set, outer loop, ``run``
+    build) or its copy (written to `cache_dir` like a generated kernel) with the set's
+    dispatch block, without the outer loop, or in the ``compile`` build with the estimator
+    steps as calls (`kernel_source`)."""
     from . import kernel
 
     est = kernel.ESTIMATOR_SET if estimators is None else tuple(estimators)
     if generated:
-        return generated_kernel(p, p_m, est)
-    if est == kernel.ESTIMATOR_SET and KERNEL_BUILD == "run":
+        return generated_kernel(p, p_m, est, outer_loop=outer_loop)
+    if est == kernel.ESTIMATOR_SET and KERNEL_BUILD == "run" and outer_loop:
         return kernel
-    key = hashlib.sha256((_package_hash() + _estimators_hash(est) + "generic"
-                          + KERNEL_BUILD).encode()).hexdigest()[:20]
-    return _load_module(f"hydroftc_kernel_{key}", lambda: kernel_source(None, est), None)
+    key = hashlib.sha256((_package_hash() + _estimators_hash(est) + "generic" + KERNEL_BUILD
+                          + ("" if outer_loop else "joint")).encode()).hexdigest()[:20]
+    return _load_module(f"hydroftc_kernel_{key}",
+                        lambda: kernel_source(None, est, outer_loop), None)
 
 
 def _load_module(modname: str, source, p) -> types.ModuleType:
@@ -664,7 +680,7 @@ def _load_module(modname: str, source, p) -> types.ModuleType:
 
 
 def generated_kernel(p: np.ndarray, p_m: np.ndarray | None = None,
-                     estimators=None) -> types.ModuleType:
+                     estimators=None, *, outer_loop: bool = True) -> types.ModuleType:
     """A module with the closed-loop kernel (``run_loop`` and the stages of
     `hydroftc.engine.kernel`) compiled over the physics generated for the structure of
     the plant parameters ``p``; written to `cache_dir` and compiled with ``cache=True``.
@@ -674,15 +690,19 @@ def generated_kernel(p: np.ndarray, p_m: np.ndarray | None = None,
     kernel is returned (same functions, generic physics: `kernel_module` with
     ``generated=False``). ``estimators``: the kernel's estimator set (default: the bundled
     ones); a set with plug-ins gets its own module, whose name hashes their sources.
+    ``outer_loop=False``: a kernel for joint-mode scenarios, without the task-mode outer
+    loop (its own module too).
     """
     from . import kernel
 
     est = kernel.ESTIMATOR_SET if estimators is None else tuple(estimators)
     if p_m is not None and structure_key(p_m) != structure_key(p):
-        return kernel_module(p, p_m, est, generated=False)
+        return kernel_module(p, p_m, est, generated=False, outer_loop=outer_loop)
     salt = "" if est == kernel.ESTIMATOR_SET else _estimators_hash(est)
     if KERNEL_BUILD != "run":  # its own module file, so numba's cache of it is its own too
         salt += KERNEL_BUILD
+    if not outer_loop:
+        salt += "joint"
     key = hashlib.sha256((repr(structure_key(p)) + _physics_hash() + _package_hash()
                           + "kernel" + salt).encode()).hexdigest()[:20]
-    return _load_module(f"hydroftc_kernel_{key}", lambda: kernel_source(p, est), p)
+    return _load_module(f"hydroftc_kernel_{key}", lambda: kernel_source(p, est, outer_loop), p)

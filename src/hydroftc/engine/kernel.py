@@ -55,6 +55,7 @@ chunks.
 
 from __future__ import annotations
 
+import sys
 from typing import NamedTuple
 
 import numpy as np
@@ -120,6 +121,9 @@ N_SETTINGS = 7
 # reproduce feedback "measured" exactly,
 # which tests that the reconfiguration switch is the only difference between variants.
 ESTIMATOR_SET = ("paper_eso", "jump_hold", "gravity_ekf", "passthrough")
+# whether run_loop has the task-mode outer loop (PB-IC and IK): a kernel for joint-mode
+# scenarios (hydroftc.engine.codegen, the "used" policy) is written without it
+OUTER_LOOP = True
 # status codes (hydroftc.engine.status.Status)
 ST_OK = int(Status.OK)
 ST_NONFINITE = int(Status.NONFINITE)
@@ -1005,13 +1009,14 @@ def run_loop(inp, buf, step0, step1, row0):
                 break
             # ---- reconfigure ------------------------------------------------------------
             _reconfigure(cfg, sig, ax, f2_hat, q_c, qd_c)
-            # ---- outer loop (task mode) --------------------------------------------------
+            # ---- outer loop (task mode; a kernel for joint mode drops this block) ----------
             if mode == MODE_TASK:
                 code = _outer_loop(imp, imp_st, p_m, wm, cfg, st, h, sig, ax, mem, scr, scr3,
                                    ik_A, ik_L)
                 if code != ST_OK:
                     _fail(status, t_fail, code, step, t)
                     break
+            # ---- end of outer loop ----
             # ---- inner controller and the leakage ESO ------------------------------------
             _inner_controller(p_m, wm, fb, cfg, st, h, first, sig, ax, mem, scr, pm, zl, u)
             nb_leakage_step(eso, zl, x3m, fgu)
@@ -1044,5 +1049,11 @@ def run_batch(inputs, buffers, rows):
 def run_kernel(inp, buf, step0, step1, row0, loop=None):
     """Run `loop` (a compiled ``run_loop``: a generated kernel's, or by default this
     module's generic-engine one) over plant steps ``step0 <= step < step1``; returns rows
-    saved. The runner calls this, with ``loop = setup.loop``."""
-    return (run_loop if loop is None else loop)(inp, buf, step0, step1, row0)
+    saved. The runner calls this, with ``loop = setup.loop``. A task-mode input on a kernel
+    built without the outer loop (`OUTER_LOOP`) raises instead of running."""
+    loop = run_loop if loop is None else loop
+    module = sys.modules[getattr(loop, "py_func", loop).__module__]
+    if inp.config[C_MODE] == MODE_TASK and not module.OUTER_LOOP:
+        raise ValueError("a task-mode run on a kernel built for joint mode (no outer loop): "
+                         "build the setup from the task-mode scenario")
+    return loop(inp, buf, step0, step1, row0)
