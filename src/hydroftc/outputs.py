@@ -29,7 +29,7 @@ __all__ = ["RunEstimate", "atomic_path", "estimate_run", "git_commit", "provenan
 
 LIBRARIES = ("numpy", "scipy", "numba", "xarray", "h5netcdf", "h5py", "pydantic",
              "matplotlib", "typer", "plotly")
-US_PER_STEP = 2.0  # closed loop, paper arm, one variant (docs/performance.md: 0.9-2.2 us/step, EKF slowest)
+US_PER_STEP = 2.0  # closed loop, paper arm, one variant (docs/performance.md: 0.8-2.0 us/step, EKF slowest)
 BYTES_PER_VALUE = 8
 
 
@@ -185,7 +185,7 @@ def _human_seconds(s: float) -> str:
     return f"{s / 86400:.3g} days"
 
 
-COMPILE_SECONDS = 35  # cold compile of a generated closed-loop kernel (29-35 s measured, 2 cores)
+COMPILE_SECONDS = 25  # cold compile of a generated closed-loop kernel (17-21 s case 1, 25 s case 2, 2 cores)
 
 
 def kernel_is_cached() -> bool:
