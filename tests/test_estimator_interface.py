@@ -266,9 +266,9 @@ def test_kernel_estimators_hold_the_bundled_ones_used_or_all_then_the_plug_ins()
 
 def test_a_kernel_with_fewer_estimators_gives_the_same_run(monkeypatch):
     """The "used" policy (the run build's default) compiles a kernel with only the
-    estimators a scenario uses and, for a joint-mode scenario, without the task-mode outer
-    loop: its dispatch indices differ from the full set's, its results must not (every
-    signal equal to the last bit); a task-mode input on it raises instead of running."""
+    estimators a scenario uses: its dispatch indices differ from the full set's, its
+    results must not (every signal equal to the last bit). A joint-mode scenario's kernel
+    has no task-mode outer loop; a task-mode input on it raises instead of running."""
     import sys
 
     from hydroftc import _jit
@@ -289,11 +289,12 @@ def test_a_kernel_with_fewer_estimators_gives_the_same_run(monkeypatch):
         np.testing.assert_array_equal(a[v].values, b[v].values)
     with pytest.raises(KeyError, match="gravity_ekf"):
         small.estimator_params("ftc_paper", "gravity_ekf")
-    # case 1 is joint mode: the small kernel has no outer loop, the full one has
+    # case 1 is joint mode: neither kernel has the outer loop (the generic one has)
     def module(setup):
         return sys.modules[setup.loop.py_func.__module__]
 
-    assert module(full).OUTER_LOOP is True and module(small).OUTER_LOOP is False
+    assert module(full).OUTER_LOOP is False and module(small).OUTER_LOOP is False
+    assert K.OUTER_LOOP is True
     call = "code = _outer_loop("  # the call in run_loop (the stage is still defined)
     assert call in codegen.kernel_source(None, ("paper_eso",))
     assert call not in codegen.kernel_source(None, ("paper_eso",), False)

@@ -632,22 +632,23 @@ def kernel_source(p: np.ndarray | None, estimators=None, outer_loop: bool = True
 def kernel_module(p: np.ndarray, p_m: np.ndarray | None = None, estimators=None, *,
                   generated: bool = True, outer_loop: bool = True) -> types.ModuleType:
     """The kernel module for plant parameters ``p`` and the estimator set ``estimators``
-    (default: the bundled `kernel.ESTIMATOR_SET`): `generated_kernel` when ``generated``,
-    else the generic `hydroftc.engine.kernel` itself (bundled set, outer loop, ``run``
-    build) or its copy (written to `cache_dir` like a generated kernel) with the set's
-    dispatch block, without the outer loop, or in the ``compile`` build with the estimator
-    steps as calls (`kernel_source`)."""
+    (default: the bundled `kernel.ESTIMATOR_SET`): `generated_kernel` when ``generated``
+    (``outer_loop=False``: without the task-mode outer loop), else the generic
+    `hydroftc.engine.kernel` itself (bundled set, ``run`` build) or its copy (written to
+    `cache_dir` like a generated kernel) with the set's dispatch block, or in the
+    ``compile`` build with the estimator steps as calls (`kernel_source`); the generic
+    kernel always has the outer loop (it serves every arm and mode)."""
     from . import kernel
 
     est = kernel.ESTIMATOR_SET if estimators is None else tuple(estimators)
     if generated:
         return generated_kernel(p, p_m, est, outer_loop=outer_loop)
-    if est == kernel.ESTIMATOR_SET and KERNEL_BUILD == "run" and outer_loop:
+    # the generic kernel serves every arm structure: one module per set, with the outer loop
+    if est == kernel.ESTIMATOR_SET and KERNEL_BUILD == "run":
         return kernel
-    key = hashlib.sha256((_package_hash() + _estimators_hash(est) + "generic" + KERNEL_BUILD
-                          + ("" if outer_loop else "joint")).encode()).hexdigest()[:20]
-    return _load_module(f"hydroftc_kernel_{key}",
-                        lambda: kernel_source(None, est, outer_loop), None)
+    key = hashlib.sha256((_package_hash() + _estimators_hash(est) + "generic"
+                          + KERNEL_BUILD).encode()).hexdigest()[:20]
+    return _load_module(f"hydroftc_kernel_{key}", lambda: kernel_source(None, est), None)
 
 
 def _load_module(modname: str, source, p) -> types.ModuleType:
@@ -697,7 +698,7 @@ def generated_kernel(p: np.ndarray, p_m: np.ndarray | None = None,
 
     est = kernel.ESTIMATOR_SET if estimators is None else tuple(estimators)
     if p_m is not None and structure_key(p_m) != structure_key(p):
-        return kernel_module(p, p_m, est, generated=False, outer_loop=outer_loop)
+        return kernel_module(p, p_m, est, generated=False)
     salt = "" if est == kernel.ESTIMATOR_SET else _estimators_hash(est)
     if KERNEL_BUILD != "run":  # its own module file, so numba's cache of it is its own too
         salt += KERNEL_BUILD

@@ -304,10 +304,11 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
             lam, line_gains, tuple(m[0] for m in made), cfg, st, off,
             K.SenseInput(p_plant, faults, keys, sigma, reading_fault_channels(faults, n)))
     n_save = n_steps // t.save_every + 1
-    # the task-mode outer loop (PB-IC, IK) only where a variant can run it (as the set)
-    outer = sc.trajectory.mode == "task" or _jit.KERNEL_SET == "all"
+    # the task-mode outer loop (PB-IC, IK) only for a task-mode scenario (under either
+    # policy: a joint- and a task-mode scenario of one arm differ in the wall, most often,
+    # hence in structure, so they rarely share a kernel anyway)
     mod = codegen.kernel_module(p_plant, p_model, est_set, generated=kernel == "generated",
-                                outer_loop=outer)
+                                outer_loop=sc.trajectory.mode == "task")
     # G(q0) = bias at qd = 0 with the kernel's kinematics and bias (compiled for the loop
     # anyway: no separate compile of SerialArm's named-tuple functions at start-up)
     w = make_work(p_plant)
