@@ -594,7 +594,7 @@ def _estimators_hash(estimators) -> str:
 
 def _without_outer_loop(text: str) -> str:
     """`hydroftc.engine.kernel`'s text for joint-mode scenarios: no task-mode outer loop
-    (PB-IC and the IK are not compiled: about 2 s of a cold compile), ``OUTER_LOOP = False``
+    (PB-IC and the IK are not compiled: about 3 s of case 1's cold compile), ``OUTER_LOOP = False``
     (`kernel.run_kernel` refuses a task-mode input)."""
     text = _replace_block(text, KERNEL_OUTER_BEGIN, KERNEL_OUTER_END,
                           "            # (no outer loop: a kernel for joint-mode scenarios)")

@@ -121,8 +121,8 @@ N_SETTINGS = 7
 # reproduce feedback "measured" exactly,
 # which tests that the reconfiguration switch is the only difference between variants.
 ESTIMATOR_SET = ("paper_eso", "jump_hold", "gravity_ekf", "passthrough")
-# whether run_loop has the task-mode outer loop (PB-IC and IK): a kernel for joint-mode
-# scenarios (hydroftc.engine.codegen, the "used" policy) is written without it
+# whether run_loop has the task-mode outer loop (PB-IC and IK): a generated kernel for a
+# joint-mode scenario (hydroftc.engine.codegen.kernel_module) is written without it
 OUTER_LOOP = True
 # status codes (hydroftc.engine.status.Status)
 ST_OK = int(Status.OK)
