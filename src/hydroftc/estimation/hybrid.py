@@ -41,6 +41,7 @@ noisy / erratic / stuck (hysteresis: down below half); force: ``max |f2| > force
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -99,6 +100,7 @@ class HybridParams(NamedTuple):
     sc: np.ndarray  # scalars, see make_hybrid
     qdiag: np.ndarray  # (4n + 1,) process noise densities^2
     kf2: np.ndarray  # (3,) force part rate of (38)
+    decay2: np.ndarray  # (3,) exp(-kf2 h): the force part's decay over one sample
 
 
 # indices into HybridParams.sc
@@ -194,8 +196,10 @@ def make_hybrid(g: HybridGains, n: int, h: float, sigma_enc: float, sigma_force:
         P0[n + j, n + j] = g.qd0**2
         P0[3 * n + j, 3 * n + j] = np.deg2rad(g.r0_deg) ** 2
     P0[N - 1, N - 1] = g.theta0**2
-    params = HybridParams(Phi, Gam, Po, Go, sc, qdiag,
-                          np.zeros(3) if kf2 is None else np.asarray(kf2, float))
+    kf2 = np.zeros(3) if kf2 is None else np.asarray(kf2, float)
+    # math.exp: the C library's exp, which the step called each sample before (same bits)
+    decay2 = np.array([math.exp(-k * h) for k in kf2])
+    params = HybridParams(Phi, Gam, Po, Go, sc, qdiag, kf2, decay2)
     z = np.zeros
     state = HybridState(z((n, 3)), z(n), z(n), z(n), z(N), P0, z(n), z(n), z(3), z(2),
                         np.full(n, sig**2), z(n), z(n), z(n), z(n), z(n), z(3),
@@ -570,7 +574,7 @@ def hybrid_step(params, state, inp, k, h, out):
     model_wall_force(inp.p_m, inp.wm, S.q_c, S.fm_)
     for kk in range(3):
         target = inp.fm[kk] - S.fm_[kk]
-        S.zf2[kk] = target + (S.zf2[kk] - target) * np.exp(-P_.kf2[kk] * h)
+        S.zf2[kk] = target + (S.zf2[kk] - target) * P_.decay2[kk]
     # ---- outputs -----------------------------------------------------------------------
     fmax = 0.0
     for kk in range(3):
