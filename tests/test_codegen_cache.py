@@ -238,3 +238,64 @@ def test_cli_prune_by_size_and_invalid_options(folder):
         r = CliRunner().invoke(app, ["cache", "prune", opt, "-1"])
         assert r.exit_code == 2
         assert f"error: {opt}: must be finite and >= 0" in r.output
+
+
+def test_compile_lock_waits_for_another_process_and_is_pruned_with_its_module(folder):
+    """`cache.compile_lock`: while another process holds a module's lock, a second
+    acquisition waits for its release (or goes on after ``wait_s``); the lock file is one
+    of the module's files, pruned with it."""
+    import subprocess
+
+    mod = name(7, "kernel")
+    holder = subprocess.Popen(
+        [sys.executable, "-c",
+         "import sys, time\nfrom hydroftc.engine.cache import compile_lock\n"
+         f"with compile_lock({mod!r}):\n    print('held', flush=True)\n    time.sleep(1.5)\n"],
+        stdout=subprocess.PIPE, text=True, env=os.environ.copy())
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        t0 = time.monotonic()
+        with cache.compile_lock(mod, wait_s=0.3):  # gives up waiting: goes on without it
+            gave_up = time.monotonic() - t0
+        t0 = time.monotonic()
+        with cache.compile_lock(mod):  # waits for the holder's release
+            waited = time.monotonic() - t0
+    finally:
+        holder.wait(timeout=30)
+    assert 0.25 < gave_up < 1.0
+    assert waited > 0.5  # the holder slept 1.5 s after saying so
+    with cache.compile_lock(mod):  # free now: at once
+        pass
+    paths = fake_module(folder, mod, 40)
+    lock = folder / f"{mod}.lock"
+    assert lock.exists() and lock in cache.cached_modules()[0].files
+    assert sorted(cache.prune_cache(max_age_days=30)) == sorted(paths + [lock])
+    assert not lock.exists()
+
+
+@pytest.mark.slow  # one cold compile of case 1's kernel, and a load of it
+def test_two_processes_starting_one_kernel_compile_it_once(tmp_path):
+    """Two processes that start the same (uncompiled) kernel at once: one compiles
+    ``run_loop``, the other waits on the module's lock and loads numba's cache."""
+    import subprocess
+
+    code = (
+        "import numba.core.event as ev\n"
+        "compiled = []\n"
+        "class L(ev.Listener):\n"
+        "    def on_start(self, e): pass\n"
+        "    def on_end(self, e):\n"
+        "        d = e.data.get('dispatcher')\n"
+        "        if d is not None and d.py_func.__name__ == 'run_loop': compiled.append(1)\n"
+        "ev.register('numba:compile', L())\n"
+        "from hydroftc import load_scenario, simulate\n"
+        "simulate(load_scenario('case1'), t_end=0.001, variant='ftc_paper')\n"
+        "print('compiled' if compiled else 'loaded')\n")
+    env = dict(os.environ, HYDROFTC_CACHE=str(tmp_path / "h"),
+               NUMBA_CACHE_DIR=str(tmp_path / "nb"), HYDROFTC_KERNEL_BUILD="run",
+               NUMBA_NUM_THREADS="1")
+    procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
+                              text=True, env=env) for _ in range(2)]
+    outs = sorted(p.communicate(timeout=600)[0].strip() for p in procs)
+    assert all(p.returncode == 0 for p in procs)
+    assert outs == ["compiled", "loaded"]

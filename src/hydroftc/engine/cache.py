@@ -56,6 +56,51 @@ def numba_dirs(folder: Path) -> list[Path]:
     return dirs
 
 
+COMPILE_WAIT_S = 900.0  # longest wait for another process's compile before compiling anyway
+
+
+@contextlib.contextmanager
+def compile_lock(name: str, wait_s: float = COMPILE_WAIT_S):
+    """Hold ``<cache_dir>/<name>.lock`` (an exclusive ``flock``) while compiling module
+    ``name``: processes that start the same kernel at once (a test run's workers, a
+    sweep's process pool, Dask workers on one machine) compile it once; the others wait,
+    then load numba's cache. Measured: two test workers compiled the case-1 kernel at the
+    same time, 16 s of CPU spent twice. After ``wait_s`` (a hung holder) it goes on
+    without the lock; a holder that dies releases it. No lock where ``fcntl`` is missing
+    (Windows) or the folder is not writable."""
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    folder = cache_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(folder / f"{name}.lock", os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError:
+        yield
+        return
+    try:
+        deadline = time.monotonic() + wait_s
+        locked = False
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                locked = True
+                break
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    break
+                time.sleep(0.1)
+        try:
+            yield
+        finally:
+            if locked:
+                fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)
+
+
 def touch(path: Path) -> None:
     """Record a use of the module at ``path``: access time now, modification time kept
     (module docstring). A read-only cache is no error."""
@@ -94,6 +139,8 @@ def _scan(folder: Path) -> tuple[list[CachedModule], list[tuple[Path, float]]]:
                         m = mods.setdefault(name, CachedModule(name))
                         m.py, m.size = Path(e.path), m.size + st.st_size
                         m.last_use = max(st.st_atime, st.st_mtime)
+                    elif rest == "lock" and _NAME.fullmatch(name):  # compile_lock's
+                        mods.setdefault(name, CachedModule(name)).files.append(Path(e.path))
                     elif _TMP.fullmatch(e.name):
                         tmps.append((Path(e.path), e.stat().st_mtime))
                 elif _NAME.fullmatch(name) and e.is_file():

@@ -14,6 +14,7 @@ variants read a plant-true quantity.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import json
 import math
@@ -34,6 +35,7 @@ from ..control.trajectories import (
     stack_channels,
 )
 from ..engine import codegen
+from ..engine.cache import compile_lock
 from ..engine.layout import make_work, pack_params, work_block
 from ..engine.status import Status
 from ..estimation.ekf import EkfGains
@@ -312,7 +314,7 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
     # G(q0) = bias at qd = 0 with the kernel's kinematics and bias (compiled for the loop
     # anyway: no separate compile of SerialArm's named-tuple functions at start-up)
     w = make_work(p_plant)
-    with kernel_compile():
+    with _compiling(mod.initial_bias):
         mod.initial_bias(p_plant, w, np.ascontiguousarray(q0, dtype=float))
     x0 = initial_state(plant, q0, G=w[work_block(p_plant, "H")].copy())
     if sc.trajectory.mode == "joint":  # start on the trajectory: zero initial tracking error
@@ -342,6 +344,19 @@ def _variant_name(ctx: EstimatorContext) -> str:
         if v is ctx.variant:
             return k
     return "?"
+
+
+@contextlib.contextmanager
+def _compiling(dispatcher):
+    """Around the first call of a kernel's function: `kernel_compile` (the build's LLVM
+    level) and, when this process has not compiled or loaded it yet, `cache.compile_lock`
+    on its module, so processes that start the same kernel at once compile it once."""
+    fn = getattr(dispatcher, "py_func", dispatcher)
+    with contextlib.ExitStack() as stack:
+        if not getattr(dispatcher, "signatures", ()):
+            stack.enter_context(compile_lock(fn.__module__))
+        stack.enter_context(kernel_compile())
+        yield
 
 
 def _buffers(setup: SimulationSetup, inp, variant: str | None = None) -> K.KernelBuffers:
@@ -397,7 +412,7 @@ def run_variant(setup: SimulationSetup, name: str,
     inp = setup.inputs[name]
     buf = _buffers(setup, inp, name)
     loop = setup.loop
-    with kernel_compile():  # compile (or load the cache) outside the timing
+    with _compiling(loop):  # compile (or load the cache) outside the timing
         K.run_kernel(inp, buf, 0, 0, 0, loop)
     chunk = max(1, setup.n_steps // 50)
     chunk = (chunk // inp.config[K.C_SAVE_EVERY] + 1) * inp.config[K.C_SAVE_EVERY] \
@@ -583,7 +598,7 @@ def _iter_prange(scs, dt, t_end, workers, finish, estimators):
     for i, setup in setups.items():
         for name, inp in setup.inputs.items():
             buf = _buffers(setup, inp)
-            with kernel_compile():  # compile or load outside the batch
+            with _compiling(setup.loop):  # compile or load outside the batch
                 K.run_kernel(inp, buf, 0, 0, 0, setup.loop)
             bufs[(i, name)] = buf
             key = (id(setup.batch), numba.typeof(inp), numba.typeof(buf))
