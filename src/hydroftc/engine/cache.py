@@ -64,8 +64,8 @@ def compile_lock(name: str, wait_s: float = COMPILE_WAIT_S):
     """Hold ``<cache_dir>/<name>.lock`` (an exclusive ``flock``) while compiling module
     ``name``: processes that start the same kernel at once (a test run's workers, a
     sweep's process pool, Dask workers on one machine) compile it once; the others wait,
-    then load numba's cache. Measured: two test workers compiled the case-1 kernel at the
-    same time, 16 s of CPU spent twice. After ``wait_s`` (a hung holder) it goes on
+    then load numba's cache. Measured: the two workers of a cold test run both compiled
+    the case-1 kernel, at the same time (23 and 16 s of CPU). After ``wait_s`` (a hung holder) it goes on
     without the lock; a holder that dies releases it. No lock where ``fcntl`` is missing
     (Windows) or the folder is not writable."""
     try:
