@@ -47,6 +47,8 @@ __all__ = ["FAULT_KINDS", "FAULT_STATE_COLS", "GATES", "SENSORS", "fault_row",
            "nb_fault_values", "nb_normal", "nb_reading_fault", "noise_keys", "pressure_channel"]
 
 SENSORS = {"encoder": 0, "force": 1, "pressure": 2}
+# the reading-dependent kinds (stuck, gain, noise) come last: compiled code and
+# reading_fault_channels test ``kind >= K_STUCK`` (a new additive kind goes before them)
 FAULT_KINDS = {"step": 0, "ramp": 1, "sinusoid": 2, "drift": 3, "intermittent": 4,
                "stuck": 5, "gain": 6, "noise": 7}
 # the codes by name, for compiled code (the fault table's F_SENSOR, F_KIND and F_GATE)

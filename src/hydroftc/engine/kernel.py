@@ -910,10 +910,10 @@ def run_loop(inp, buf, step0, step1, row0):
     field of `inp` and `buf` is read here, before the loop, and the stages get arrays (or
     the small tuples of the estimators and the sensors): every array a call takes is
     passed as its seven to nine fields. Compiled without numba's runtime (`jit_loop`,
-    `jit_stage`: ``_nrt=False``, inherited by the functions compiled for them), so no view
-    or tuple field costs an atomic reference-count pair: those were about 40 % of a case-1
-    step before (perf), and numba refuses an allocation here at compile time
-    (`hydroftc._jit`). One way out instead of four made the loop 5-10 % slower.
+    `jit_stage`, and ``_nrt=False`` stated by every function it calls but the plug-in
+    trampolines), so no view or tuple field costs an atomic reference-count pair: those
+    were about 40 % of a case-1 step before (perf), and numba refuses an allocation here
+    at compile time (`hydroftc._jit`). One way out instead of four made the loop 5-10 % slower.
     """
     cfg = inp.config
     st = inp.settings

@@ -647,9 +647,9 @@ def iter_batch(scenarios, *, dt: float | None = None, t_end: float | None = None
     `workers`: threads (default 1); `method`: one of `BATCH_METHODS`. Interrupted (Ctrl-C
     in the caller, or the generator closed), the queued points are dropped and those in
     flight stop at their next kernel chunk.
-    Points sharing an arm structure share one compiled kernel (compiled or loaded from
-    numba's cache once per process), which holds the bundled estimators of all the
-    points."""
+    Points sharing an arm structure and trajectory mode share one compiled kernel
+    (compiled or loaded from numba's cache once per process), which holds the bundled
+    estimators of all the points."""
     if method not in BATCH_METHODS:
         raise ValueError(f"method: {method!r} is not one of {BATCH_METHODS}")
     workers = max(1, int(workers or 1))
