@@ -549,3 +549,76 @@ def test_the_compile_build_makes_the_estimator_steps_calls(monkeypatch):
     comp = codegen.kernel_source(None)
     assert run.count("\n@jit_inline\n") >= 4 and comp.count("\n@jit_inline\n") == 0
     assert comp == run.replace("\n@jit_inline\n", "\n@jit_stage\n")
+
+
+_INLINER_PROBE = """
+import math, re
+import numba as nb
+import numpy as np
+import hydroftc._jit  # sets LLVM's inliner threshold from HYDROFTC_INLINE_THRESHOLD
+
+# a callee of about 40 branches and libm calls: above LLVM's own threshold (250), well below
+# the run build's
+src = "def callee(a, x):\\n    s = 0.0\\n" + "".join(
+    f"    s += math.sin(x * {i + 1}.0) * a[{i % 4}] if s > {i}.0 else a[{(i + 1) % 4}] / (x + {i}.0)\\n"
+    for i in range(40)) + "    return s\\n"
+ns = {"math": math}
+exec(src, ns)
+callee = nb.njit(ns["callee"])
+
+
+@nb.njit
+def caller(a, x):
+    return callee(a, x) + callee(a, 2.0 * x)
+
+
+caller(np.ones(4), 0.5)
+ir = caller.inspect_llvm(caller.signatures[0])
+name = next(m for m in re.findall(r"define [^@]*@(\\S+)\\(", ir)
+            if "caller" in m and "cpython" not in m)
+start = ir.index("@" + name + "(")
+print("inlined" if "callee" not in ir[start:ir.index("\\n}\\n", start)] else "called")
+"""
+
+
+@pytest.mark.parametrize("threshold, expected", [("0", "called"), (None, "inlined")])
+def test_the_run_build_raises_the_inliner_threshold(tmp_path, threshold, expected):
+    """HYDROFTC_INLINE_THRESHOLD (hydroftc._jit): the run build's default makes LLVM inline
+    a callee that its own threshold (0: LLVM's) leaves a call, for every numba compile
+    after hydroftc is imported."""
+    import subprocess
+
+    env = dict(os.environ, HYDROFTC_KERNEL_BUILD="run", NUMBA_CACHE_DIR=str(tmp_path))
+    env.pop("HYDROFTC_INLINE_THRESHOLD", None)
+    if threshold is not None:
+        env["HYDROFTC_INLINE_THRESHOLD"] = threshold
+    res = subprocess.run([sys.executable, "-c", _INLINER_PROBE], env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split()[-1] == expected
+
+
+def test_a_bad_inliner_threshold_names_the_variable():
+    import subprocess
+
+    env = dict(os.environ, HYDROFTC_INLINE_THRESHOLD="lots")
+    res = subprocess.run([sys.executable, "-c", "import hydroftc._jit"], env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode != 0 and "HYDROFTC_INLINE_THRESHOLD='lots'" in res.stderr
+
+
+def test_a_kernel_module_name_carries_a_non_default_build(monkeypatch):
+    """A kernel compiled under another build or inliner threshold gets a module (and so a
+    numba cache) of its own: numba's cache index does not key by either."""
+    from hydroftc import _jit
+
+    monkeypatch.setattr(codegen, "KERNEL_BUILD", "run")
+    monkeypatch.setattr(codegen, "DEFAULT_INLINE_THRESHOLD", 10000)
+    monkeypatch.setattr(codegen, "INLINE_THRESHOLD", 10000)
+    assert codegen._build_salt() == ""
+    monkeypatch.setattr(codegen, "INLINE_THRESHOLD", 0)
+    assert codegen._build_salt() == "inline0"
+    monkeypatch.setattr(codegen, "KERNEL_BUILD", "compile")
+    monkeypatch.setattr(codegen, "DEFAULT_INLINE_THRESHOLD", 0)
+    assert codegen._build_salt() == "compile"
+    assert _jit.DEFAULT_INLINE_THRESHOLD == (10000 if _jit.KERNEL_BUILD == "run" else 0)

@@ -61,6 +61,7 @@ import os
 import threading
 from contextlib import contextmanager
 
+import llvmlite.binding as llvm
 import numba as nb
 from numba.core import config
 from numba.core.registry import CPUDispatcher
@@ -112,6 +113,22 @@ KERNEL_SETS = ("used", "all")
 KERNEL_SET = os.environ.get("HYDROFTC_KERNEL_SET", "used" if KERNEL_BUILD == "run" else "all")
 if KERNEL_SET not in KERNEL_SETS:
     raise ValueError(f"HYDROFTC_KERNEL_SET={KERNEL_SET!r}: not one of {KERNEL_SETS}")
+# LLVM's inliner threshold (``HYDROFTC_INLINE_THRESHOLD``; 0 leaves LLVM's own, 250 at
+# -O3): 10000 in the "run" build, so LLVM inlines the stages, the straight-line physics and
+# the small per-joint functions into ``run_loop`` (a call passed every array as seven to
+# nine words, about 600 stack words a step). Measured on case 1 (`ftc_paper`, ratio to the
+# yardstick in the same process; docs/performance.md, "Eighth stop"): LLVM's own 2.53-2.65x,
+# 400 the same, 600-3000 2.2-2.3x, 10000-100000 1.76-1.86x, with the same cold compile
+# within the machine's noise. An LLVM option holds for the whole process: every numba
+# compile after hydroftc is imported uses it. numba's cache does not key by it (a
+# generated kernel's module name does: `hydroftc.engine.codegen`).
+DEFAULT_INLINE_THRESHOLD = 10000 if KERNEL_BUILD == "run" else 0
+_threshold = os.environ.get("HYDROFTC_INLINE_THRESHOLD", str(DEFAULT_INLINE_THRESHOLD))
+if not _threshold.isdigit():
+    raise ValueError(f"HYDROFTC_INLINE_THRESHOLD={_threshold!r}: not a whole number >= 0")
+INLINE_THRESHOLD = int(_threshold)
+if INLINE_THRESHOLD > 0:
+    llvm.set_option("", f"-inline-threshold={INLINE_THRESHOLD}")
 _opt_lock = threading.Lock()
 
 

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._jit import KERNEL_BUILD
+from .._jit import DEFAULT_INLINE_THRESHOLD, INLINE_THRESHOLD, KERNEL_BUILD
 from . import physics
 from .cache import auto_prune, cache_dir, touch
 from .layout import P_N, P_NLINK, W_SIZE, WORK_BLOCKS, structure_entries, structure_key
@@ -647,7 +647,7 @@ def kernel_module(p: np.ndarray, p_m: np.ndarray | None = None, estimators=None,
     if est == kernel.ESTIMATOR_SET and KERNEL_BUILD == "run":
         return kernel
     key = hashlib.sha256((_package_hash() + _estimators_hash(est) + "generic"
-                          + KERNEL_BUILD).encode()).hexdigest()[:20]
+                          + _build_salt()).encode()).hexdigest()[:20]
     return _load_module(f"hydroftc_kernel_{key}", lambda: kernel_source(None, est), None)
 
 
@@ -680,6 +680,15 @@ def _load_module(modname: str, source, p) -> types.ModuleType:
     return mod
 
 
+def _build_salt() -> str:
+    """What a kernel's module name adds for a build other than the default (`hydroftc._jit`:
+    the kernel build, the inliner threshold), so numba's cache of it is its own too."""
+    salt = "" if KERNEL_BUILD == "run" else KERNEL_BUILD
+    if INLINE_THRESHOLD != DEFAULT_INLINE_THRESHOLD:
+        salt += f"inline{INLINE_THRESHOLD}"
+    return salt
+
+
 def generated_kernel(p: np.ndarray, p_m: np.ndarray | None = None,
                      estimators=None, *, outer_loop: bool = True) -> types.ModuleType:
     """A module with the closed-loop kernel (``run_loop`` and the stages of
@@ -700,8 +709,7 @@ def generated_kernel(p: np.ndarray, p_m: np.ndarray | None = None,
     if p_m is not None and structure_key(p_m) != structure_key(p):
         return kernel_module(p, p_m, est, generated=False)
     salt = "" if est == kernel.ESTIMATOR_SET else _estimators_hash(est)
-    if KERNEL_BUILD != "run":  # its own module file, so numba's cache of it is its own too
-        salt += KERNEL_BUILD
+    salt += _build_salt()
     if not outer_loop:
         salt += "joint"
     key = hashlib.sha256((repr(structure_key(p)) + _physics_hash() + _package_hash()

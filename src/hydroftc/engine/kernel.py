@@ -909,9 +909,10 @@ def run_loop(inp, buf, step0, step1, row0):
     be split into chunks (progress reporting) without changing a single sample. Every
     field of `inp` and `buf` is read here, before the loop, and the stages get arrays (or
     the small tuples of the estimators and the sensors): every array a call takes is
-    passed as its seven to nine fields. Compiled without numba's runtime (`jit_loop`,
-    `jit_stage`, and ``_nrt=False`` stated by every function it calls but the plug-in
-    trampolines), so no view or tuple field costs an atomic reference-count pair: those
+    passed as its seven to nine fields, unless LLVM inlines the call, which the run
+    build's inliner threshold makes it do for all of them (`hydroftc._jit`). Compiled
+    without numba's runtime (`jit_loop`, `jit_stage`, and ``_nrt=False`` stated by every
+    function it calls but the plug-in trampolines), so no view or tuple field costs an atomic reference-count pair: those
     were about 40 % of a case-1 step before (perf), and numba refuses an allocation here
     at compile time (`hydroftc._jit`). One way out instead of four made the loop 5-10 % slower.
     """
