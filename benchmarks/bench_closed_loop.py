@@ -19,7 +19,6 @@ cylinder arm.
 
 import argparse
 import os
-import runpy
 import statistics
 import subprocess
 import sys
@@ -29,6 +28,7 @@ import types
 from pathlib import Path
 
 import numpy as np
+from yardstick import load_yardstick
 
 from hydroftc import load_scenario
 from hydroftc.engine.runner import _buffers, build_setup
@@ -54,9 +54,9 @@ def case1(t_end: float, variant: str, repeats: int, yardstick: Path | None) -> N
     setup = build_setup(load_scenario("case1"), t_end=t_end, variant=variant)
     ys = None
     if yardstick is not None and yardstick.exists():
-        # as `python scalar_case1.py` does (its numba cache is keyed to run_path's module
-        # name): compiles, runs its own 30 s once and prints its line
-        ys = types.SimpleNamespace(**runpy.run_path(str(yardstick)))
+        # as `python scalar_case1.py` does: compiles, runs its own 30 s once and prints
+        # its line (numba's cache of it in hydroftc's cache, not beside it: yardstick.py)
+        ys = types.SimpleNamespace(**load_yardstick(yardstick))
     ours, theirs = [], []
     for _ in range(repeats):
         us, status = _loop_us(setup, variant)

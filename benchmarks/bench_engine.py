@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import runpy
 import subprocess
 import sys
 import tempfile
@@ -31,6 +30,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import handwritten_paper_plant as hw  # noqa: E402
+from yardstick import load_yardstick  # noqa: E402
 
 from hydroftc.engine import codegen, physics  # noqa: E402
 from hydroftc.engine.layout import make_work, pack_params  # noqa: E402
@@ -221,7 +221,7 @@ def main():
     print(f"numba {nb.__version__}, NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS')}")
     yard = None
     if args.yardstick is not None:
-        g = runpy.run_path(str(args.yardstick))  # prints its own line (compile, 30 s run)
+        g = load_yardstick(args.yardstick)  # prints its own line (compile, 30 s run)
         run = g["run"]
         ts = []
         for _ in range(3):

@@ -7,9 +7,9 @@ its rotary actuators (the engine's generated `rk4_step`). Prints microseconds pe
 import argparse
 import time
 
+import numba as nb
 import numpy as np
 
-from hydroftc._jit import jit_entry
 from hydroftc.engine import codegen
 from hydroftc.engine.layout import make_work, pack_params
 from hydroftc.engine.runner import initial_state
@@ -19,10 +19,12 @@ from hydroftc.model.library import paper_3dof
 
 _P = pack_params(paper_3dof().arm, actuator_table(list(paper_3dof().actuators)),
                  Wall(enabled=False).array())
-rk4_step = codegen.generated(_P).rk4_step  # the generated module's step (a global: cached)
+rk4_step = codegen.generated(_P).rk4_step  # the generated module's step
 
 
-@jit_entry
+# not cached: numba's cache of this file would keep the generated module it was compiled
+# against (frozen as a global), and that module's name changes with hydroftc's sources
+@nb.njit(nogil=True, error_model="numpy", _nrt=False)
 def _loop(p, w, x, u, dt, steps):
     for _ in range(steps):
         rk4_step(p, w, x, u, dt)
