@@ -122,7 +122,7 @@ def test_only_stages_return_arrays():
             if not isinstance(fn, ast.FunctionDef):
                 continue
             decos = {ast.unparse(d) for d in fn.decorator_list}
-            if not decos & {"jit", "jit_alloc", "jit_inline", "jit_entry", "jit_plugin",
+            if not decos & {"jit", "jit_alloc", "jit_inline", "jit_plugin",
                             "jit_loop"}:
                 continue
             checked += 1

@@ -69,7 +69,6 @@ from numba.core.registry import CPUDispatcher
 jit = nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 jit_alloc = nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=True)
 jit_inline = nb.njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
-jit_entry = jit
 jit_loop = nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 jit_plugin = nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=True)
 jit_parallel = nb.njit(cache=True, nogil=True, error_model="numpy", parallel=True, _nrt=True)

@@ -912,9 +912,10 @@ def run_loop(inp, buf, step0, step1, row0):
     passed as its seven to nine fields, unless LLVM inlines the call, which the run
     build's inliner threshold makes it do for all of them (`hydroftc._jit`). Compiled
     without numba's runtime (`jit_loop`, `jit_stage`, and ``_nrt=False`` stated by every
-    function it calls but the plug-in trampolines), so no view or tuple field costs an atomic reference-count pair: those
-    were about 40 % of a case-1 step before (perf), and numba refuses an allocation here
-    at compile time (`hydroftc._jit`). One way out instead of four made the loop 5-10 % slower.
+    function it calls but the plug-in trampolines), so no view or tuple field costs an
+    atomic reference-count pair: those were about 40 % of a case-1 step before (perf), and
+    numba refuses an allocation here at compile time (`hydroftc._jit`). One way out
+    instead of four made the loop 5-10 % slower.
     """
     cfg = inp.config
     st = inp.settings
