@@ -28,13 +28,10 @@ import types
 from pathlib import Path
 
 import numpy as np
-from yardstick import load_yardstick
+from yardstick import DEFAULT_PATH, load_yardstick
 
 from hydroftc import load_scenario
 from hydroftc.engine.runner import _buffers, build_setup
-
-ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_YARDSTICK = ROOT.parent / "shared" / "reference" / "scalar_case1.py"
 
 
 def _loop_us(setup, name: str) -> float:
@@ -154,7 +151,7 @@ if __name__ == "__main__":
     p.add_argument("--t-end", type=float, default=30.0)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--variant", default="ftc_paper")
-    p.add_argument("--yardstick", type=Path, default=DEFAULT_YARDSTICK)
+    p.add_argument("--yardstick", type=Path, default=DEFAULT_PATH)
     p.add_argument("--skip-compile", action="store_true")
     p.add_argument("--skip-case1", action="store_true")
     a = p.parse_args()

@@ -15,7 +15,7 @@ This script asks valgrind's CPU first and compiles natively for it (``NUMBA_CPU_
 ``NUMBA_CPU_FEATURES``, caches in ``$HYDROFTC_CACHE/callgrind``), then runs each loop
 under callgrind with instrumentation off until the loop starts (``callgrind_control -i
 on`` / ``off`` around it). The counts are of that CPU's code: close to, not equal to, what
-the native AVX-512 build executes. docs/performance.md ("Where the instructions go")
+the native AVX-512 build executes. docs/performance.md ("Eighth stop, continued")
 gives the counts and an ablation by stage made with it.
 """
 
@@ -31,8 +31,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_YARDSTICK = ROOT.parent / "shared" / "reference" / "scalar_case1.py"
+from yardstick import DEFAULT_PATH, load_yardstick
+
 TOOLS = ("valgrind", "callgrind_control", "callgrind_annotate")
 _CPU = ("import llvmlite.binding as b, json; "
         "print(json.dumps([b.get_host_cpu_name(), b.get_host_cpu_features().flatten()]))")
@@ -59,14 +59,12 @@ def _child(target: str, seconds: float, variant: str, yardstick: str, counted: b
     else:
         import contextlib
         import io
-        sys.path.insert(0, str(ROOT / "benchmarks"))
-        from yardstick import load_yardstick
         with contextlib.redirect_stdout(io.StringIO()):
             ys = load_yardstick(Path(yardstick))  # runs its own 30 s once, uncounted
 
         def loop():
             ys["run"](seconds, 1e-5, 10 * ys["D2R"])
-        steps = round(seconds / 1e-5)
+        steps = int(seconds / 1e-5)  # as the yardstick counts them
     if counted:
         _toggle("on")
     loop()
@@ -113,7 +111,7 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--variant", default="ftc_paper")
     ap.add_argument("--seconds", type=float, default=0.03, help="simulated time counted")
-    ap.add_argument("--yardstick", type=Path, default=DEFAULT_YARDSTICK)
+    ap.add_argument("--yardstick", type=Path, default=DEFAULT_PATH)
     ap.add_argument("--child", choices=("kernel", "yardstick"), help=argparse.SUPPRESS)
     ap.add_argument("--counted", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)

@@ -18,6 +18,9 @@ from numba.core import config
 
 from hydroftc.engine.cache import cache_dir
 
+#: where the yardstick lies: ``../shared/reference/scalar_case1.py`` beside the repository
+DEFAULT_PATH = Path(__file__).resolve().parents[2] / "shared" / "reference" / "scalar_case1.py"
+
 
 def load_yardstick(path: Path) -> dict:
     """The yardstick's globals (``run``, ``D2R``, ...), its numba cache in
