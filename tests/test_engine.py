@@ -622,3 +622,86 @@ def test_a_kernel_module_name_carries_a_non_default_build(monkeypatch):
     monkeypatch.setattr(codegen, "DEFAULT_INLINE_THRESHOLD", 0)
     assert codegen._build_salt() == "compile"
     assert _jit.DEFAULT_INLINE_THRESHOLD == (10000 if _jit.KERNEL_BUILD == "run" else 0)
+
+
+def _case1_setup(t_end=0.05, **changes):
+    from hydroftc import load_scenario
+    from hydroftc.engine.runner import build_setup
+    return build_setup(load_scenario("case1").replace(**changes), t_end=t_end,
+                       variant="ftc_paper")
+
+
+def test_the_bounds_fast_path_passes_exactly_the_states_the_report_passes(monkeypatch):
+    """`kernel._state_in_bounds` (one pass, every step) is True exactly when the detailed
+    report `kernel._report_state` finds nothing (their Python sources, run here): for an in-bounds state and for each state
+    entry made nan, +-inf or out of its range, and for the mass-matrix flag; with the angle
+    bounds made infinite too (an infinite angle must still fail)."""
+    from hydroftc.engine import kernel as K
+    from hydroftc.model.hydraulics import H_PMAX, H_QMAX, H_QMIN, N_H
+
+    setup = _case1_setup()
+    inp = setup.inputs["ftc_paper"]
+    n = setup.model.arm.n
+    monkeypatch.setattr(K, "_hyd", K._hyd.py_func)  # stages call stages: Python all through
+    fast = K._state_in_bounds.py_func
+    report = K._report_state.py_func
+
+    def agree(p, x, flag=0.0):
+        wp = make_work(p)
+        wp[int(p[W_FLAG])] = flag
+        status, t_fail = np.zeros(3, dtype=np.int64), np.zeros(1)
+        with np.errstate(invalid="ignore"):  # inf - inf, as compiled code computes it
+            report(p, wp, x, status, t_fail, 0, 1e-5)
+            ok = fast(p, wp, x)
+        assert ok == (status[K.STATUS_CODE] == K.ST_OK), (x, flag, status)
+        return ok
+
+    x0 = setup.x0.copy()
+    oh = int(inp.p[P_HYD])
+    unlimited = inp.p.copy()  # no angle limits at all
+    for j in range(n):
+        unlimited[oh + j * N_H + H_QMIN], unlimited[oh + j * N_H + H_QMAX] = -np.inf, np.inf
+    for p in (inp.p, unlimited):
+        assert agree(p, x0)
+        assert not agree(p, x0, flag=1.0)
+        assert not agree(p, x0, flag=np.nan)
+        for k in range(4 * n):
+            for bad in (np.nan, np.inf, -np.inf):
+                x = x0.copy()
+                x[k] = bad
+                assert not agree(p, x), (k, bad)
+        for j in range(n):
+            x = x0.copy()
+            x[j] = 1e300 if p is unlimited else p[oh + j * N_H + H_QMAX] + 1e-9
+            assert agree(p, x) == (p is unlimited)
+            x = x0.copy()
+            x[2 * n + j] = p[oh + j * N_H + H_PMAX] * (1 + 1e-12)
+            assert not agree(p, x)
+
+
+def test_exact_readings_fast_path_changes_no_sample():
+    """The sensor stage's shortcut for runs without noise or reading-dependent faults
+    (``SenseInput.exact_readings``) gives the same samples, to the bit, as its general
+    path; the runner sets the flag only for such runs."""
+    from hydroftc.engine import kernel as K
+    from hydroftc.engine.runner import _buffers
+
+    setup = _case1_setup(t_end=0.3, faults=[  # one additive fault on each kind of sensor
+        {"sensor": "encoder", "channel": 1, "kind": "step", "onset_s": 0.1, "magnitude": 2.0},
+        {"sensor": "pressure", "channel": 0, "chamber": 2, "kind": "ramp", "onset_s": 0.15,
+         "magnitude": 3e5, "duration_s": 0.05},
+        {"sensor": "force", "channel": 2, "kind": "step", "onset_s": 0.2, "magnitude": 5.0}])
+    inp = setup.inputs["ftc_paper"]
+    assert inp.sense.exact_readings
+    noisy = _case1_setup(**{"noise.encoder_deg": 0.01}).inputs["ftc_paper"]
+    stuck = _case1_setup(faults=[{"sensor": "force", "channel": 0, "kind": "stuck",
+                                  "onset_s": 0.1}]).inputs["ftc_paper"]
+    assert not noisy.sense.exact_readings and not stuck.sense.exact_readings
+    general = inp._replace(sense=inp.sense._replace(exact_readings=False))
+    outs = []
+    for i in (inp, general):
+        buf = _buffers(setup, i, "ftc_paper")
+        rows = K.run_kernel(i, buf, 0, setup.n_steps + 1, 0, setup.loop)
+        outs.append(buf.out[:rows].copy())
+    assert outs[0].shape[0] > 100
+    assert np.array_equal(outs[0], outs[1])

@@ -121,7 +121,9 @@ def test_only_the_sensor_plant_check_and_save_stages_touch_the_plant():
                    # run_loop's names for them (taken out of inp and buf by _plant_views)
                    "p_plant", "sense_in", "sense_buf"}
     allowed_funcs = {"_sense", "_plant_outputs", "_check_state", "_save_row",
-                     "_oracle_state", "_plant_step", "_plant_views"}
+                     "_oracle_state", "_plant_step", "_plant_views",
+                     # the check stage's two parts: its one-pass test and its report
+                     "_state_in_bounds", "_report_state"}
     allowed_calls = allowed_funcs
     funcs = {f.name: f for f in tree.body if isinstance(f, ast.FunctionDef)}
     assert allowed_funcs <= set(funcs)

@@ -229,6 +229,7 @@ class _SymNumpy:
 _SymNumpy.cos = staticmethod(_SymNumpy._f("cos", math.cos))
 _SymNumpy.sin = staticmethod(_SymNumpy._f("sin", math.sin))
 _SymNumpy.sqrt = staticmethod(_SymNumpy._f("sqrt", math.sqrt))
+_SymNumpy.uintp = staticmethod(int)  # `physics._at`: indices are plain ints when traced
 
 
 class _Array:

@@ -70,7 +70,7 @@ from hydroftc.control.trajectories import nb_eval
 from hydroftc.engine import physics as _physics
 from hydroftc.engine import signals as S
 from hydroftc.engine.layout import P_HYD, P_WALL, W_F, W_FLAG, W_H, W_J, W_M, W_X
-from hydroftc.engine.physics import geometry, valve_command, x3_drift, x3_terms
+from hydroftc.engine.physics import _at, geometry, valve_command, x3_drift, x3_terms
 from hydroftc.engine.status import Status
 from hydroftc.estimation.detector import nb_detector_step, nb_jump_hold_step
 from hydroftc.estimation.ekf import nb_ekf_begin, nb_ekf_step
@@ -161,6 +161,7 @@ class SenseInput(NamedTuple):
     noise_keys: np.ndarray  # uint64 (3n + 3 + n_faults,): encoders, P1, P2, force, fault rows
     noise_sigma: np.ndarray  # (3n + 3,) standard deviations: rad, Pa, N (same order)
     reading_faults: np.ndarray  # int64 (3n + 3,): 1 where a stuck / gain / noise row acts
+    exact_readings: bool  # no noise and no reading_faults: each reading = truth + fault
 
 
 class SenseBuffers(NamedTuple):
@@ -218,13 +219,13 @@ class KernelBuffers(NamedTuple):
 @jit_stage
 def _hyd(p, j, col):
     """Actuator-table entry ``col`` (`hydroftc.model.hydraulics.H_*`) of joint j in ``p``."""
-    return p[int(p[P_HYD]) + j * N_H + col]
+    return _at(p, int(p[P_HYD]) + j * N_H + col)
 
 
 @jit_stage
 def _wall_on(params):
     """Whether the environment of ``params`` (the plant's or the nominal model's) has a wall."""
-    return params[int(params[P_WALL]) + E_ON] != 0.0
+    return _at(params, int(params[P_WALL]) + E_ON) != 0.0
 
 
 @jit_stage
@@ -276,6 +277,14 @@ def _sense(inp, buf, k, t, h, fd_on, y, fm, f1, f2):
     rf = inp.reading_faults  # faults.reading_fault_channels
     fkeys = keys[3 * n + 3:]  # one stream per fault row (kind "noise")
     fs = buf.fault_state
+    if inp.exact_readings:  # the same sums as below, without the per-channel tests
+        for j in range(n):
+            y[j] = x[j] + f1[j]
+        for c in range(2 * n):
+            buf.pm[c] = x[2 * n + c] + buf.fp[c]
+        for a in range(3):
+            fm[a] = F[a] + f2[a]
+        return
     for j in range(n):
         e = sig[j] * nb_normal(keys[j], k) if sig[j] > 0.0 else 0.0
         if rf[j]:
@@ -369,13 +378,13 @@ def model_wall_force(p_m, wm, q, out):
     kinematics(p_m, wm, q)
     fk(p_m, wm)
     ox = int(p_m[W_X])
-    pen = p_m[ow + E_OFFSET] - (p_m[ow + E_NX] * wm[ox] + p_m[ow + E_NY] * wm[ox + 1]
-                                + p_m[ow + E_NZ] * wm[ox + 2])
+    nx, ny, nz = _at(p_m, ow + E_NX), _at(p_m, ow + E_NY), _at(p_m, ow + E_NZ)
+    pen = _at(p_m, ow + E_OFFSET) - (nx * wm[ox] + ny * wm[ox + 1] + nz * wm[ox + 2])
     if pen > 0.0:
-        ke = p_m[ow + E_KE]
-        out[0] = ke * pen * p_m[ow + E_NX]
-        out[1] = ke * pen * p_m[ow + E_NY]
-        out[2] = ke * pen * p_m[ow + E_NZ]
+        ke = _at(p_m, ow + E_KE)
+        out[0] = ke * pen * nx
+        out[1] = ke * pen * ny
+        out[2] = ke * pen * nz
 
 
 # ---- plug-in estimator imports (a kernel for a set with plug-ins imports their steps here) ----
@@ -799,9 +808,39 @@ def _plant_step(p, wp, x, u, dt):
 
 
 @jit_stage
+def _state_in_bounds(p, wp, x):
+    """Whether a plant state passes every check of `_check_state`: each entry finite
+    (``v - v == 0`` is False for inf and nan), joint angles in [q_min, q_max], pressures in
+    [p_min, p_max] (a comparison with nan is False, so ``not lo <= v <= hi`` catches it), and
+    the mass-matrix flag clear. One pass, no report: the step's common case."""
+    n = x.shape[0] // 4
+    oh = int(p[P_HYD])
+    ok = wp[int(p[W_FLAG])] == 0.0
+    for j in range(n):
+        r = oh + j * N_H
+        ok &= _at(p, r + H_QMIN) <= x[j] <= _at(p, r + H_QMAX)
+        ok &= x[n + j] - x[n + j] == 0.0
+        ok &= _at(p, r + H_PMIN) <= x[2 * n + j] <= _at(p, r + H_PMAX)
+        ok &= _at(p, r + H_PMIN) <= x[3 * n + j] <= _at(p, r + H_PMAX)
+        ok &= x[j] - x[j] == 0.0  # an infinite bound lets an infinite angle through
+        ok &= x[2 * n + j] - x[2 * n + j] == 0.0
+        ok &= x[3 * n + j] - x[3 * n + j] == 0.0
+    return ok
+
+
+@jit_stage
 def _check_state(p, wp, x, status, t_fail, step, dt):
-    """Physical-bounds check after a plant step; sets ``status`` (code, step, state index)
-    and ``t_fail`` (1,) s."""
+    """Physical-bounds check after a plant step: `_state_in_bounds`, and `_report_state`
+    only when that fails."""
+    if not _state_in_bounds(p, wp, x):
+        _report_state(p, wp, x, status, t_fail, step, dt)
+
+
+@jit_stage
+def _report_state(p, wp, x, status, t_fail, step, dt):
+    """What failed: sets ``status`` (code, step, state index) and ``t_fail`` (1,) s; the
+    first non-finite entry, else the first angle out of range (or the last pressure), and
+    the mass-matrix flag over both."""
     n = x.shape[0] // 4
     for k in range(4 * n):
         if not np.isfinite(x[k]):

@@ -10,7 +10,7 @@ values to write a straight-line module per arm structure; hence two rules for th
 * a branch may test only structure (sizes, which joints are active, actuator kind, wall on,
   with_gravity); a branch on a run-time value lives in one of the small scalar functions
   listed in `BRANCHING_PRIMITIVES`, which the generated code calls as they are;
-* only ``np.cos``, ``np.sin``, ``np.sqrt`` and arithmetic on scalars.
+* only ``np.cos``, ``np.sin``, ``np.sqrt``, ``np.uintp`` (`_at`) and arithmetic on scalars.
 
 Equations (see `hydroftc.model.arm`, `hydroftc.model.hydraulics`, `hydroftc.model.plant`)::
 
@@ -123,6 +123,14 @@ BRANCHING_PRIMITIVES = ("_signed_root", "_root_select", "_root_select_ge", "_sat
 
 
 # ---- branching primitives (scalars only) ---------------------------------------------------
+@jit
+def _at(p, k):
+    """``p[k]`` for an index that is >= 0 by construction (a layout offset read from p plus
+    a column): indexed as unsigned, so compiled code skips numba's wrap-around of negative
+    indices, a compare and a select per read (about 150 instructions of a case-1 step)."""
+    return p[np.uintp(k)]
+
+
 @jit
 def _signed_root(dp, dp_lam):
     """``sign(dp) sqrt(|dp|)``, linear for ``|dp| < dp_lam`` (continuous there), Pa^0.5."""
@@ -612,13 +620,13 @@ def geometry(p, i, q):
     phi))``, ``x_a = L - L_retracted``, ``dx_a/dq = r1 r2 sin(q + phi) / L``.
     """
     oh = int(p[P_HYD]) + i * N_H
-    if p[oh + H_KIND] == KIND_ROTARY:
-        return q - p[oh + H_QC], 1.0
-    r1 = p[oh + H_R1]
-    r2 = p[oh + H_R2]
-    ang = q + p[oh + H_PHI]
+    if _at(p, oh + H_KIND) == KIND_ROTARY:
+        return q - _at(p, oh + H_QC), 1.0
+    r1 = _at(p, oh + H_R1)
+    r2 = _at(p, oh + H_R2)
+    ang = q + _at(p, oh + H_PHI)
     L = _floor(np.sqrt(r1 * r1 + r2 * r2 - 2.0 * r1 * r2 * np.cos(ang)), 1e-12)
-    return L - p[oh + H_LRET], r1 * r2 * np.sin(ang) / L
+    return L - _at(p, oh + H_LRET), r1 * r2 * np.sin(ang) / L
 
 
 @jit
@@ -628,11 +636,11 @@ def valve_flows(p, i, u, p1, p2):
     u: valve input V (saturated to +-u_max); p1, p2: chamber pressures Pa.
     """
     oh = int(p[P_HYD]) + i * N_H
-    xv = p[oh + H_KV] * _saturate(u, p[oh + H_UMAX])
+    xv = _at(p, oh + H_KV) * _saturate(u, _at(p, oh + H_UMAX))
     k = _orifice_factor(p, oh) * xv
-    lam = p[oh + H_DPLAM]
-    ps = p[oh + H_PS]
-    pt = p[oh + H_PT]
+    lam = _at(p, oh + H_DPLAM)
+    ps = _at(p, oh + H_PS)
+    pt = _at(p, oh + H_PT)
     q1 = k * _root_select(xv, ps - p1, p1 - pt, lam)
     q2 = k * _root_select(xv, p2 - pt, ps - p2, lam)
     return q1, q2
@@ -643,17 +651,17 @@ def chamber_rates(p, i, q, qd, u, p1, p2):
     """Chamber pressure rates (6) of joint i with the cavitation/relief limits, Pa/s."""
     oh = int(p[P_HYD]) + i * N_H
     xa, dxdq = geometry(p, i, q)
-    a1 = p[oh + H_A1]
-    a2 = p[oh + H_A2]
-    v1 = p[oh + H_V10] + a1 * xa
-    v2 = p[oh + H_V20] - a2 * xa
+    a1 = _at(p, oh + H_A1)
+    a2 = _at(p, oh + H_A2)
+    v1 = _at(p, oh + H_V10) + a1 * xa
+    v2 = _at(p, oh + H_V20) - a2 * xa
     q1, q2 = valve_flows(p, i, u, p1, p2)
-    leak = p[oh + H_CLEAK] * (p1 - p2)
-    beta = p[oh + H_BETA]
+    leak = _at(p, oh + H_CLEAK) * (p1 - p2)
+    beta = _at(p, oh + H_BETA)
     r1 = beta / v1 * (q1 - a1 * dxdq * qd - leak)
     r2 = beta / v2 * (-q2 + a2 * dxdq * qd + leak)
-    pmin = p[oh + H_PMIN]
-    pmax = p[oh + H_PMAX]
+    pmin = _at(p, oh + H_PMIN)
+    pmax = _at(p, oh + H_PMAX)
     return _limit_rate(p1, r1, pmin, pmax), _limit_rate(p2, r2, pmin, pmax)
 
 
@@ -662,7 +670,7 @@ def actuator_torque(p, i, q, p1, p2):
     """Joint torque (5) of joint i: ``dx_a/dq (A1 P1 - A2 P2)``, N m."""
     oh = int(p[P_HYD]) + i * N_H
     _, dxdq = geometry(p, i, q)
-    return dxdq * (p[oh + H_A1] * p1 - p[oh + H_A2] * p2)
+    return dxdq * (_at(p, oh + H_A1) * p1 - _at(p, oh + H_A2) * p2)
 
 
 @jit
@@ -672,11 +680,11 @@ def x3_drift(p, i, q, qd):
     unit flow into chamber k) and ``f = -(A1 psi1 + A2 psi2) (dx_a/dq) qd``."""
     oh = int(p[P_HYD]) + i * N_H
     xa, dxdq = geometry(p, i, q)
-    a1 = p[oh + H_A1]
-    a2 = p[oh + H_A2]
-    beta = p[oh + H_BETA]
-    psi1 = beta * a1 / (p[oh + H_V10] + a1 * xa)
-    psi2 = beta * a2 / (p[oh + H_V20] - a2 * xa)
+    a1 = _at(p, oh + H_A1)
+    a2 = _at(p, oh + H_A2)
+    beta = _at(p, oh + H_BETA)
+    psi1 = beta * a1 / (_at(p, oh + H_V10) + a1 * xa)
+    psi2 = beta * a2 / (_at(p, oh + H_V20) - a2 * xa)
     f = -(a1 * psi1 + a2 * psi2) * dxdq * qd
     return f, dxdq, psi1, psi2
 
@@ -684,7 +692,7 @@ def x3_drift(p, i, q, qd):
 @jit
 def _orifice_factor(p, oh):
     """``C_d w sqrt(2 / rho)`` of the valve flows (7) of the actuator row at ``oh``."""
-    return p[oh + H_CD] * p[oh + H_W] * np.sqrt(2.0 / p[oh + H_RHO])
+    return _at(p, oh + H_CD) * _at(p, oh + H_W) * np.sqrt(2.0 / _at(p, oh + H_RHO))
 
 
 @jit
@@ -695,14 +703,14 @@ def x3_terms(p, i, q, qd, p1, p2, direction):
     """
     oh = int(p[P_HYD]) + i * N_H
     f, _, psi1, psi2 = x3_drift(p, i, q, qd)
-    k = _orifice_factor(p, oh) * p[oh + H_KV]
-    lam = p[oh + H_DPLAM]
-    ps = p[oh + H_PS]
-    pt = p[oh + H_PT]
+    k = _orifice_factor(p, oh) * _at(p, oh + H_KV)
+    lam = _at(p, oh + H_DPLAM)
+    ps = _at(p, oh + H_PS)
+    pt = _at(p, oh + H_PT)
     g = k * (psi1 * _root_select_ge(direction, ps - p1, p1 - pt, lam)
              + psi2 * _root_select_ge(direction, p2 - pt, ps - p2, lam))
     psi = psi1 + psi2
-    xl = psi * p[oh + H_CLEAK] * (p1 - p2)
+    xl = psi * _at(p, oh + H_CLEAK) * (p1 - p2)
     return f, g, xl, psi
 
 
@@ -727,15 +735,15 @@ def valve_command(p, i, num, psi1, psi2, p1, p2):
     """
     oh = int(p[P_HYD]) + i * N_H
     c = _orifice_factor(p, oh)
-    lam = p[oh + H_DPLAM]
-    ps = p[oh + H_PS]
-    pt = p[oh + H_PT]
+    lam = _at(p, oh + H_DPLAM)
+    ps = _at(p, oh + H_PS)
+    pt = _at(p, oh + H_PT)
     r1 = _root_select_ge(num, ps - p1, p1 - pt, lam)
     r2 = _root_select_ge(num, p2 - pt, ps - p2, lam)
-    g = c * p[oh + H_KV] * (psi1 * r1 + psi2 * r2)
-    umax = p[oh + H_UMAX]
+    g = c * _at(p, oh + H_KV) * (psi1 * r1 + psi2 * r2)
+    umax = _at(p, oh + H_UMAX)
     u = _saturate(num / g if g > 0.0 else 0.0, umax)
-    k = c * (p[oh + H_KV] * _saturate(u, umax))
+    k = c * (_at(p, oh + H_KV) * _saturate(u, umax))
     return u, psi1 * (k * r1) + psi2 * (k * r2)
 
 
@@ -751,22 +759,22 @@ def wall_force(p, w):
     ox = int(p[W_X])
     ovv = int(p[W_V])
     oF = int(p[W_F])
-    if p[ow + E_ON] == 0.0:
+    if _at(p, ow + E_ON) == 0.0:
         w[oF] = 0.0
         w[oF + 1] = 0.0
         w[oF + 2] = 0.0
         return
-    nx = p[ow + E_NX]
-    ny = p[ow + E_NY]
-    nz = p[ow + E_NZ]
-    pen = p[ow + E_OFFSET] - (nx * w[ox] + ny * w[ox + 1] + nz * w[ox + 2])
+    nx = _at(p, ow + E_NX)
+    ny = _at(p, ow + E_NY)
+    nz = _at(p, ow + E_NZ)
+    pen = _at(p, ow + E_OFFSET) - (nx * w[ox] + ny * w[ox + 1] + nz * w[ox + 2])
     vn = nx * w[ovv] + ny * w[ovv + 1] + nz * w[ovv + 2]
-    fn = _wall_normal(pen, vn, p[ow + E_KE], p[ow + E_DE])
+    fn = _wall_normal(pen, vn, _at(p, ow + E_KE), _at(p, ow + E_DE))
     tx = w[ovv] - vn * nx
     ty = w[ovv + 1] - vn * ny
     tz = w[ovv + 2] - vn * nz
-    veps = p[ow + E_VEPS]
-    scale = p[ow + E_MU] * fn / np.sqrt(tx * tx + ty * ty + tz * tz + veps * veps)
+    veps = _at(p, ow + E_VEPS)
+    scale = _at(p, ow + E_MU) * fn / np.sqrt(tx * tx + ty * ty + tz * tz + veps * veps)
     w[oF] = fn * nx - scale * tx
     w[oF + 1] = fn * ny - scale * ty
     w[oF + 2] = fn * nz - scale * tz

@@ -267,6 +267,7 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
     p_plant = pack_params(plant.arm, actuator_table(list(plant.actuators)), wall_plant)
     p_model = pack_params(model.arm, actuator_table(list(model.actuators)), wall_model)
     faults = _fault_table(sc, model.joint_names)
+    rf = reading_fault_channels(faults, n)
     inputs = {}
     names = [variant] if variant is not None else list(sc.variants)
     # the kernel's estimator set: of all the scenario's variants (one kernel per scenario,
@@ -304,7 +305,8 @@ def build_setup(sc: Scenario, *, dt: float | None = None, t_end: float | None = 
         inputs[name] = K.KernelInput(
             p_plant, p_model, traj, counts, eso_d, fb.array(), imp,
             lam, line_gains, tuple(m[0] for m in made), cfg, st, off,
-            K.SenseInput(p_plant, faults, keys, sigma, reading_fault_channels(faults, n)))
+            K.SenseInput(p_plant, faults, keys, sigma, rf,
+                         bool(not (np.any(sigma > 0.0) or np.any(rf != 0)))))
     n_save = n_steps // t.save_every + 1
     # the task-mode outer loop (PB-IC, IK) only for a task-mode scenario (under either
     # policy: a joint- and a task-mode scenario of one arm differ in the wall, most often,
