@@ -2,7 +2,7 @@
 yardstick: a count does not move with the load of a shared machine, as timings do.
 
     .venv/bin/python benchmarks/count_instructions.py [--variant ftc_paper] [--seconds 0.03]
-        [--yardstick ../shared/reference/scalar_case1.py]
+        [--yardstick ../shared/reference/scalar_case1.py] [--annotate run_loop.txt]
 
 Prints, per plant step, the instructions of numba's compiled code, of libm (sin, cos, pow,
 tanh, ...) and of the rest (the Python around the loop: about 250 a step at 0.03 s, less
@@ -17,6 +17,15 @@ under callgrind with instrumentation off until the loop starts (``callgrind_cont
 on`` / ``off`` around it). The counts are of that CPU's code: close to, not equal to, what
 the native AVX-512 build executes. docs/performance.md ("Eighth stop, continued")
 gives the counts and an ablation by stage made with it.
+
+``--annotate FILE`` also writes the kernel's ``run_loop`` disassembled (``objdump``), each
+instruction with the times it ran per step, and prints the instructions that ran most by
+opcode. LLVM inlines the whole step into ``run_loop``, so this is the one view of where
+its instructions go; the calls into libm (``sincos``, ``pow``, ``tanh``) show as
+relocations and mark the stages. It needs binutils (``objdump``, ``nm``) and reads the
+object code of numba's cached library as `profile_step` does. The wrap-around of signed
+indices (`hydroftc.engine.physics._at`) was found this way (docs/performance.md, "Ninth
+stop").
 """
 
 from __future__ import annotations
@@ -43,9 +52,13 @@ def _toggle(state: str) -> None:
                    capture_output=True)
 
 
-def _child(target: str, seconds: float, variant: str, yardstick: str, counted: bool) -> None:
-    """The loop to count (run under callgrind when `counted`; natively to fill the caches)."""
+def _child(target: str, seconds: float, variant: str, yardstick: str, counted: bool,
+           objdir: str | None = None) -> None:
+    """The loop to count (run under callgrind when `counted`; natively to fill the caches).
+    With `objdir`, the kernel's run_loop object code and where it is loaded go there."""
     if target == "kernel":
+        if objdir:
+            import profile_step  # records the object code of each library numba loads
         from hydroftc import load_scenario
         from hydroftc.engine.runner import _buffers, build_setup
         setup = build_setup(load_scenario("case1"), t_end=seconds, variant=variant)
@@ -56,6 +69,8 @@ def _child(target: str, seconds: float, variant: str, yardstick: str, counted: b
         def loop():
             setup.loop(inp, buf, 0, setup.n_steps + 1, 0)
         steps = setup.n_steps
+        if objdir:
+            _save_run_loop(profile_step, Path(objdir))
     else:
         import contextlib
         import io
@@ -71,6 +86,72 @@ def _child(target: str, seconds: float, variant: str, yardstick: str, counted: b
     if counted:
         _toggle("off")
     print(json.dumps({"steps": steps}))
+
+
+def _save_run_loop(profile_step, objdir: Path) -> None:
+    """run_loop's object file and {offset, size, address} (json) into `objdir`."""
+    for lib, obj in profile_step._LIBRARIES:
+        for off, size, name in profile_step._symbols(obj):
+            if name.startswith("_ZN") and "8run_loop" in name and "cpython" not in name:
+                (objdir / "run_loop.o").write_bytes(obj)
+                (objdir / "run_loop.json").write_text(json.dumps({
+                    "offset": off, "size": size,
+                    "address": lib.get_pointer_to_function(name)}))
+                return
+    raise RuntimeError("run_loop was compiled, not loaded from numba's cache")
+
+
+def _self_costs(cg: Path, lo: int, hi: int) -> dict[int, int]:
+    """Instructions run at each address in [lo, hi), from a callgrind file written with
+    ``--dump-instr=yes`` (its positions: an address, absolute or relative, and a line)."""
+    costs: dict[int, int] = {}
+    addr = 0
+    after_call = False
+    for ln in cg.read_text().splitlines():
+        if ln.startswith("calls="):
+            after_call = True  # the next cost line is the call's inclusive cost
+            continue
+        if not ln or ln[0] not in "0123456789+-*":
+            continue
+        parts = ln.split()
+        pos = parts[0]
+        if pos.startswith("0x"):
+            addr = int(pos, 16)
+        elif pos[0] in "+-":
+            step = pos[1:]
+            step_value = int(step, 16) if step.startswith("0x") else int(step)
+            addr += step_value if pos[0] == "+" else -step_value
+        if after_call:
+            after_call = False
+            continue
+        if len(parts) >= 3 and lo <= addr < hi:
+            costs[addr] = costs.get(addr, 0) + int(parts[2])
+    return costs
+
+
+def annotate(cg: Path, objdir: Path, steps: int, out: Path) -> None:
+    """Write run_loop's disassembly with instructions per step; print the top opcodes."""
+    where = json.loads((objdir / "run_loop.json").read_text())
+    off, size, base = where["offset"], where["size"], where["address"]
+    costs = _self_costs(cg, base, base + size)
+    asm = subprocess.run(["objdump", "-dr", "--no-show-raw-insn", f"--start-address={off}",
+                          f"--stop-address={off + size}", str(objdir / "run_loop.o")],
+                         check=True, capture_output=True, text=True).stdout
+    by_op: dict[str, float] = {}
+    with out.open("w") as f:
+        f.write("# instructions per step, offset, instruction (relocations: libm calls)\n")
+        for ln in asm.splitlines():
+            m = re.match(r"\s*([0-9a-f]+):\s+(\S+)(.*)", ln)
+            if not m:
+                continue
+            c = costs.get(base - off + int(m.group(1), 16), 0) / steps
+            if not m.group(2).startswith("R_X86"):
+                by_op[m.group(2)] = by_op.get(m.group(2), 0.0) + c
+            f.write(f"{c:8.2f} {m.group(1):>6}: {m.group(2)}{m.group(3)}\n")
+    total = sum(by_op.values())
+    top = sorted(by_op.items(), key=lambda kv: -kv[1])[:12]
+    print(f"run_loop: {total:.0f} instructions a step, annotated in {out}; most run: "
+          + ", ".join(f"{op} {c:.0f}" for op, c in top))
 
 
 def _split(annotated: str) -> dict[str, int]:
@@ -97,13 +178,18 @@ def count(target: str, env: dict, args) -> dict[str, float]:
     subprocess.run([*child, "--seconds", "0.001"], env=env, check=True, capture_output=True)
     with tempfile.TemporaryDirectory() as tmp:
         cg = Path(tmp) / "callgrind.out"
+        listing = args.annotate if target == "kernel" else None
+        extra = ["--objdir", tmp] if listing else []
         res = subprocess.run(["valgrind", "--tool=callgrind", "--instr-atstart=no",
-                              "--cache-sim=no", f"--callgrind-out-file={cg}", *child,
+                              "--cache-sim=no", f"--dump-instr={'yes' if listing else 'no'}",
+                              f"--callgrind-out-file={cg}", *child, *extra,
                               "--seconds", str(args.seconds), "--counted"],
                              env=env, check=True, capture_output=True, text=True)
         steps = json.loads(res.stdout.strip().splitlines()[-1])["steps"]
         annotated = subprocess.run(["callgrind_annotate", "--threshold=100", str(cg)],
                                    check=True, capture_output=True, text=True).stdout
+        if listing:
+            annotate(cg, Path(tmp), steps, listing)
     return {k: v / steps for k, v in _split(annotated).items()}
 
 
@@ -112,13 +198,18 @@ def main(argv=None) -> None:
     ap.add_argument("--variant", default="ftc_paper")
     ap.add_argument("--seconds", type=float, default=0.03, help="simulated time counted")
     ap.add_argument("--yardstick", type=Path, default=DEFAULT_PATH)
+    ap.add_argument("--annotate", type=Path, metavar="FILE",
+                    help="write run_loop's disassembly with instructions per step")
     ap.add_argument("--child", choices=("kernel", "yardstick"), help=argparse.SUPPRESS)
     ap.add_argument("--counted", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--objdir", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
-        _child(args.child, args.seconds, args.variant, str(args.yardstick), args.counted)
+        _child(args.child, args.seconds, args.variant, str(args.yardstick), args.counted,
+               args.objdir)
         return
-    missing = [t for t in TOOLS if shutil.which(t) is None]
+    missing = [t for t in TOOLS + (("objdump", "nm") if args.annotate else ())
+               if shutil.which(t) is None]
     if missing:
         sys.exit(f"count_instructions: needs {', '.join(missing)} on PATH (valgrind)")
     cpu, features = json.loads(subprocess.run(
