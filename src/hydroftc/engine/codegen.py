@@ -439,6 +439,7 @@ def generate_source(p: np.ndarray, *, fastmath: bool = False) -> str:
         "from hydroftc.engine.layout import P_HYD, P_N, W_K1, W_K2, W_K3, W_K4, W_XS",
         "from hydroftc.model.hydraulics import H_PMAX, H_PMIN, N_H",
         "from hydroftc.engine.physics import (",
+        "    _at,  # the copied generic rk4_step reads the pressure limits with it",
         *[f"    {nm}," for nm in physics.BRANCHING_PRIMITIVES],
         ")",
         "",

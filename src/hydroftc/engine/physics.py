@@ -122,15 +122,16 @@ BRANCHING_PRIMITIVES = ("_signed_root", "_root_select", "_root_select_ge", "_sat
                         "_limit_rate", "_floor", "_wall_normal", "_flag_not_positive", "_clip")
 
 
-# ---- branching primitives (scalars only) ---------------------------------------------------
+# ---- indexing ------------------------------------------------------------------------------
 @jit
 def _at(p, k):
     """``p[k]`` for an index that is >= 0 by construction (a layout offset read from p plus
     a column): indexed as unsigned, so compiled code skips numba's wrap-around of negative
-    indices, a compare and a select per read (about 150 instructions of a case-1 step)."""
+    indices, a compare and a select per read (about 200 instructions of a case-1 step)."""
     return p[np.uintp(k)]
 
 
+# ---- branching primitives (scalars only) ---------------------------------------------------
 @jit
 def _signed_root(dp, dp_lam):
     """``sign(dp) sqrt(|dp|)``, linear for ``|dp| < dp_lam`` (continuous there), Pa^0.5."""
@@ -894,7 +895,7 @@ def rk4_step(p, w, x, u, dt):
     ohyd = int(p[P_HYD])
     for c in range(2 * n):
         row = ohyd + (c % n) * N_H
-        x[2 * n + c] = _clip(x[2 * n + c], p[row + H_PMIN], p[row + H_PMAX])
+        x[2 * n + c] = _clip(x[2 * n + c], _at(p, row + H_PMIN), _at(p, row + H_PMAX))
 
 
 # ---- fused model evaluations for the controller and the observers ---------------------------
