@@ -190,7 +190,10 @@ def test_ctrl_c_keeps_rows_marks_interrupted_and_exits_130(tmp_path):
         # the engine kernel (~2 us/step: a 20 s run could finish before it)
         [sys.executable, "-m", "hydroftc.cli", "run", "case1", "--t-end", "100", "--no-plots",
          "--variant", "no_ftc", "--out", str(out)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        # Ctrl-C's default action in the child even when the suite runs in a shell's
+        # background (which ignores SIGINT, and Python keeps an ignored SIGINT ignored)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     # wait for the first progress line: the kernel is running
     t0 = time.monotonic()
     line = ""
