@@ -633,9 +633,10 @@ def _case1_setup(t_end=0.05, **changes):
 
 def test_the_bounds_fast_path_passes_exactly_the_states_the_report_passes(monkeypatch):
     """`kernel._state_in_bounds` (one pass, every step) is True exactly when the detailed
-    report `kernel._report_state` finds nothing (their Python sources, run here): for an in-bounds state and for each state
-    entry made nan, +-inf or out of its range, and for the mass-matrix flag; with the angle
-    bounds made infinite too (an infinite angle must still fail)."""
+    report `kernel._report_state` finds nothing (their Python sources, run here): for an
+    in-bounds state and for each state entry made nan, +-inf or out of its range, and for
+    the mass-matrix flag; with the angle bounds made infinite too (an infinite angle must
+    still fail)."""
     from hydroftc.engine import kernel as K
     from hydroftc.model.hydraulics import H_PMAX, H_QMAX, H_QMIN, N_H
 

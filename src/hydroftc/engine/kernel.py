@@ -814,14 +814,14 @@ def _state_in_bounds(p, wp, x):
     [p_min, p_max] (a comparison with nan is False, so ``not lo <= v <= hi`` catches it), and
     the mass-matrix flag clear. One pass, no report: the step's common case."""
     n = x.shape[0] // 4
-    oh = int(p[P_HYD])
     ok = wp[int(p[W_FLAG])] == 0.0
     for j in range(n):
-        r = oh + j * N_H
-        ok &= _at(p, r + H_QMIN) <= x[j] <= _at(p, r + H_QMAX)
+        pmin = _hyd(p, j, H_PMIN)
+        pmax = _hyd(p, j, H_PMAX)
+        ok &= _hyd(p, j, H_QMIN) <= x[j] <= _hyd(p, j, H_QMAX)
         ok &= x[n + j] - x[n + j] == 0.0
-        ok &= _at(p, r + H_PMIN) <= x[2 * n + j] <= _at(p, r + H_PMAX)
-        ok &= _at(p, r + H_PMIN) <= x[3 * n + j] <= _at(p, r + H_PMAX)
+        ok &= pmin <= x[2 * n + j] <= pmax
+        ok &= pmin <= x[3 * n + j] <= pmax
         ok &= x[j] - x[j] == 0.0  # an infinite bound lets an infinite angle through
         ok &= x[2 * n + j] - x[2 * n + j] == 0.0
         ok &= x[3 * n + j] - x[3 * n + j] == 0.0
