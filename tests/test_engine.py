@@ -230,6 +230,48 @@ def test_generic_rigid_body_matches_model_arm(rng, n):
             assert w[int(p[W_FLAG])] == 0.0
 
 
+def test_joint_trig_near_is_cos_and_sin_to_rounding(rng):
+    """The RK4's later stages take each joint angle's cos and sin by angle addition from
+    the step's start (`physics.joint_trig_near`): within 2 ulp of libm at the stage angle
+    for every step up to NEAR_STEP (the truncated series of sin d and 1 - cos d included),
+    exactly libm above it, and the start's values when the angles did not move. Locked
+    links keep their constant angle."""
+    n = 3
+    arm = random_arm(rng, n + 2).lock({0: 0.3, n: -0.5})
+    p = pack_params(arm, actuator_table([paper_rotary(2e-4)] * n), Wall(enabled=False).array())
+    w = make_work(p)
+    trig, trig0 = work_block(p, "TRIG"), work_block(p, "TRIG0")
+    step = physics.NEAR_STEP
+    for d_max in (1e-9, 1e-5, 1e-3, 0.999 * step, step):
+        for _ in range(20):
+            q0 = rng.uniform(-4.0, 4.0, n)
+            d = rng.uniform(-d_max, d_max, n)
+            d[0] = d_max * rng.choice((-1.0, 1.0))  # the largest step of this row
+            q = q0 + d
+            physics.joint_trig(p, w, q0)
+            w[trig0] = w[trig]
+            physics.joint_trig(p, w, q)
+            exact = w[trig].copy()
+            w[trig] = np.nan
+            physics.joint_trig_near(p, w, q, q0)
+            assert np.max(np.abs(w[trig] - exact)) <= 4.5e-16, d_max
+    # a larger step: libm at the stage angle, bit for bit
+    q0 = rng.uniform(-4.0, 4.0, n)
+    q = q0 + np.array([1.01 * step, -0.3, 2.0])
+    physics.joint_trig(p, w, q0)
+    w[trig0] = w[trig]
+    physics.joint_trig(p, w, q)
+    exact = w[trig].copy()
+    physics.joint_trig_near(p, w, q, q0)
+    assert np.array_equal(w[trig], exact)
+    # no step: the start's values, bit for bit
+    physics.joint_trig(p, w, q0)
+    w[trig0] = w[trig]
+    w[trig] = np.nan
+    physics.joint_trig_near(p, w, q0, q0)
+    assert np.array_equal(w[trig], w[trig0])
+
+
 @pytest.mark.parametrize("name", ["paper", "spatial6_cyl"])
 def test_generic_fused_model_terms(rng, name):
     arm, hyd, env = case(name)
@@ -341,7 +383,8 @@ def _compare_generated(name, rng, entry_points=None, trials=3):
                 continue
             fn = getattr(physics, fname)
             names = list(inspect.signature(getattr(fn, "py_func", fn)).parameters)[2:]
-            named = {"q": q, "qd": qd, "v": vv, "a": a, "x": x, "u": u, "x3": x3, "f": f}
+            named = {"q": q, "qd": qd, "v": vv, "a": a, "x": x, "u": u, "x3": x3, "f": f,
+                     "q0": x + rng.normal(size=4 * n) * 1e-3}
             arglist = []
             for an, kind in zip(names, kinds, strict=True):
                 if kind == "scalar":

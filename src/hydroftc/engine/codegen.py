@@ -59,7 +59,10 @@ ENTRY_POINTS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "gravity": (("n_out",), ()),
     "passivity_torque": (("n", "n", "n", "n_out"), ()),
     "plant_outputs": (("4n",), ("X", "V", "J", "F")),
-    "plant_rhs": (("4n", "n", "4n_out"), ("FLAG",)),
+    "plant_rhs": (("4n", "n", "4n_out"), ("FLAG", "TRIG")),
+    # the stages of the generic rk4_step, for arms whose rk4_step is not fused (below)
+    "joint_trig_near": (("4n", "4n"), ("TRIG",)),
+    "_rhs_at_trig": (("4n", "n", "4n_out"), ("FLAG",)),
     "rk4_step": (("4n_inout", "n", "scalar"), ("FLAG",)),
     "controller_terms": (("n", "n", "n", "n", "n_out"), ("J",)),
     "model_acceleration": (("n", "n", "n", "3", "n_out"), ("FLAG",)),
@@ -436,7 +439,8 @@ def generate_source(p: np.ndarray, *, fastmath: bool = False) -> str:
         "# Checked against hydroftc.engine.physics by tests/test_engine.py.",
         "import numpy as np",
         "from numba import njit",
-        "from hydroftc.engine.layout import P_HYD, P_N, W_K1, W_K2, W_K3, W_K4, W_XS",
+        "from hydroftc.engine.layout import (P_HYD, P_N, P_NLINK, W_K1, W_K2, W_K3, W_K4,",
+        "                                    W_TRIG, W_TRIG0, W_XS)",
         "from hydroftc.model.hydraulics import H_PMAX, H_PMIN, N_H",
         "from hydroftc.engine.physics import (",
         "    _at,  # the copied generic rk4_step reads the pressure limits with it",
@@ -491,9 +495,9 @@ def generated(p: np.ndarray, *, fastmath: bool = False) -> types.ModuleType:
     """The specialised module for the structure of ``p`` (written and imported on first use).
 
     Its functions (the keys of `ENTRY_POINTS`: ``kinematics, fk, jacobian, jacobian_dot_qd,
-    mass_matrix, bias,
-    gravity, passivity_torque, plant_outputs, plant_rhs, rk4_step, controller_terms,
-    model_acceleration``) take the same arguments as those of
+    mass_matrix, bias, gravity, passivity_torque, plant_outputs, plant_rhs, joint_trig_near,
+    _rhs_at_trig, rk4_step, controller_terms, model_acceleration``) take the same arguments
+    as those of
     `hydroftc.engine.physics` and write the same outputs (see `ENTRY_POINTS`; other blocks
     of w are left unspecified). ``module.STRUCTURE`` is the `structure_key` it was made for;
     `matches` tells whether another ``p`` may use it. fastmath: see `generate_source`.

@@ -37,6 +37,8 @@ L_WIDTH + L_MASS]``-style expressions, never bare numbers.
     p[W_Q], p[W_QD]  n each   copies of the state's q, qd
     p[W_TMP]    4 x n     scratch vectors (row r at ``int(p[W_TMP]) + r * n``)
     p[W_FLAG]   1         set to 1.0 when M was not positive definite (never cleared here)
+    p[W_TRIG]   2 x N     cos, sin of each link's DH angle theta_i (`physics.joint_trig`)
+    p[W_TRIG0]  2 x N     the same at the start of an RK4 step (`physics.joint_trig_near`)
 
 Structure vs values. `pack_params` snaps cos/sin of alpha and the base rotation entries that
 lie within 1e-15 of 0 or +-1 to those exact values (``cos(pi/2)`` is 6.1e-17 in floating
@@ -62,8 +64,8 @@ __all__ = [
     "P_N", "P_NLINK", "P_LINK", "P_ACTIVE", "P_DAMP", "P_HYD", "P_WALL", "P_BASE", "P_GRAV",
     "P_SIZE", "W_FRAME", "W_M", "W_LDL", "W_J", "W_H", "W_RHS", "W_QDD", "W_X", "W_V", "W_F",
     "W_TAU", "W_TAU_DIST", "W_K1", "W_K2", "W_K3", "W_K4", "W_XS", "W_Q", "W_QD", "W_TMP",
-    "W_FLAG", "W_SIZE", "P_HEADER", "WORK_BLOCKS", "pack_params", "make_work", "work_block",
-    "work_views", "structure_entries", "structure_key",
+    "W_FLAG", "W_TRIG", "W_TRIG0", "W_SIZE", "P_HEADER", "WORK_BLOCKS", "pack_params",
+    "make_work", "work_block", "work_views", "structure_entries", "structure_key",
 ]
 
 # ---- header of p: each entry holds a size or an offset (an exact integer) ------------------
@@ -99,8 +101,10 @@ W_Q = 27
 W_QD = 28
 W_TMP = 29
 W_FLAG = 30
-W_SIZE = 31  # len(w)
-P_HEADER = 32
+W_TRIG = 31
+W_TRIG0 = 32
+W_SIZE = 33  # len(w)
+P_HEADER = 34
 
 # (header entry, size as a function of n and N), in storage order
 WORK_BLOCKS: dict[str, tuple[int, object]] = {
@@ -125,6 +129,8 @@ WORK_BLOCKS: dict[str, tuple[int, object]] = {
     "QD": (W_QD, lambda n, N: n),
     "TMP": (W_TMP, lambda n, N: 4 * n),
     "FLAG": (W_FLAG, lambda n, N: 1),
+    "TRIG": (W_TRIG, lambda n, N: 2 * N),
+    "TRIG0": (W_TRIG0, lambda n, N: 2 * N),
 }
 
 _SNAP = 1e-15

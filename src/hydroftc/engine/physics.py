@@ -104,13 +104,16 @@ from .layout import (
     W_TAU,
     W_TAU_DIST,
     W_TMP,
+    W_TRIG,
+    W_TRIG0,
     W_V,
     W_X,
     W_XS,
 )
 
 __all__ = [
-    "BRANCHING_PRIMITIVES", "kinematics", "fk", "jacobian", "jacobian_dot_qd", "rnea", "bias", "gravity",
+    "BRANCHING_PRIMITIVES", "NEAR_STEP", "joint_trig", "joint_trig_near", "frames",
+    "kinematics", "fk", "jacobian", "jacobian_dot_qd", "rnea", "bias", "gravity",
     "passivity_torque", "mass_matrix", "ldl_factor", "ldl_solve", "geometry", "valve_flows",
     "chamber_rates", "actuator_torque", "x3_drift", "x3_terms", "valve_x3_rate", "valve_command",
     "wall_force",
@@ -119,7 +122,13 @@ __all__ = [
 
 # Scalar functions with a branch on a run-time value: the code generator emits calls to them.
 BRANCHING_PRIMITIVES = ("_signed_root", "_root_select", "_root_select_ge", "_saturate",
-                        "_limit_rate", "_floor", "_wall_normal", "_flag_not_positive", "_clip")
+                        "_limit_rate", "_floor", "_wall_normal", "_flag_not_positive", "_clip",
+                        "_cos_near", "_sin_near")
+
+# `_cos_near`, `_sin_near`: the largest angle step (rad) taken by angle addition. Below it the
+# truncated series of sin d and 1 - cos d are exact to far below rounding (their first omitted
+# terms, d^7/5040 and d^8/40320, are under 2e-18 at 1e-2); above it libm is called.
+NEAR_STEP = 1e-2
 
 
 # ---- indexing ------------------------------------------------------------------------------
@@ -216,23 +225,102 @@ def _flag_not_positive(flag, d):
 
 
 @jit
+def _small_angle(d):
+    """``sin d`` and ``1 - cos d`` by their series to d^5 and d^6, for ``|d| <= NEAR_STEP``."""
+    d2 = d * d
+    return (d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0)),
+            0.5 * d2 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0)))
+
+
+@jit
+def _cos_near(th, d, c0, s0):
+    """``cos(th)`` for ``th = th0 + d`` from ``c0, s0 = cos(th0), sin(th0)``: angle addition,
+    ``cos(th0 + d) = c0 - (s0 sin d + c0 (1 - cos d))``, when ``|d| <= NEAR_STEP``."""
+    if abs(d) <= NEAR_STEP:
+        sd, vd = _small_angle(d)
+        return c0 - (s0 * sd + c0 * vd)
+    return np.cos(th)
+
+
+@jit
+def _sin_near(th, d, c0, s0):
+    """``sin(th)`` likewise: ``sin(th0 + d) = s0 + (c0 sin d - s0 (1 - cos d))``."""
+    if abs(d) <= NEAR_STEP:
+        sd, vd = _small_angle(d)
+        return s0 + (c0 * sd - s0 * vd)
+    return np.sin(th)
+
+
+@jit
 def _cross(a0, a1, a2, b0, b1, b2):
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
 # ---- rigid body, eq. (4) -------------------------------------------------------------------
 @jit
-def kinematics(p, w, q):
-    """Frame poses, COM positions and base-frame inertias at joint angles ``q`` (n,) rad.
-
-    Writes the W_R, W_O (frames 0..N) and W_C, W_I (links 0..N-1) columns of w's FRAME
-    block. Standard DH: ``A_i = Rot_z(theta_i) Trans_z(d_i) Trans_x(a_i) Rot_x(alpha_i)``.
-    """
+def joint_trig(p, w, q):
+    """``cos, sin`` of each link's DH angle ``theta_i = offset_i + q_k`` (the locked angle
+    for a locked link) at joint angles ``q`` (n,) rad into w's TRIG block (2N)."""
     N = int(p[P_NLINK])
     ol = int(p[P_LINK])
     oa = int(p[P_ACTIVE])
+    ot = int(p[W_TRIG])
+    for i in range(N):
+        li = ol + i * L_WIDTH
+        k = int(p[oa + i])
+        th = p[li + L_OFF] + (q[k] if k >= 0 else p[li + L_QLOCK])
+        w[ot + 2 * i] = np.cos(th)
+        w[ot + 2 * i + 1] = np.sin(th)
+
+
+@jit
+def joint_trig_near(p, w, q, q0):
+    """`joint_trig` at ``q`` from TRIG0, which holds it at ``q0``: by angle addition for each
+    joint with ``|q_k - q0_k| <= NEAR_STEP`` (`_cos_near`), else from libm. Within an RK4
+    step the stage angles differ from the step's start by ``dt qd / 2`` or ``dt qd``, so the
+    three later stages need no libm call (about 8 % of a case-1 step's instructions)."""
+    N = int(p[P_NLINK])
+    ol = int(p[P_LINK])
+    oa = int(p[P_ACTIVE])
+    ot = int(p[W_TRIG])
+    o0 = int(p[W_TRIG0])
+    for i in range(N):
+        li = ol + i * L_WIDTH
+        k = int(p[oa + i])
+        if k >= 0:
+            th = p[li + L_OFF] + q[k]
+            d = th - (p[li + L_OFF] + q0[k])  # exact for th, th0 within 2x (Sterbenz)
+            c0 = w[o0 + 2 * i]
+            s0 = w[o0 + 2 * i + 1]
+            w[ot + 2 * i] = _cos_near(th, d, c0, s0)
+            w[ot + 2 * i + 1] = _sin_near(th, d, c0, s0)
+        else:
+            w[ot + 2 * i] = w[o0 + 2 * i]
+            w[ot + 2 * i + 1] = w[o0 + 2 * i + 1]
+
+
+@jit
+def kinematics(p, w, q):
+    """Frame poses, COM positions and base-frame inertias at joint angles ``q`` (n,) rad.
+
+    Writes w's TRIG block (`joint_trig`) and the W_R, W_O (frames 0..N) and W_C, W_I (links
+    0..N-1) columns of its FRAME block (`frames`).
+    """
+    joint_trig(p, w, q)
+    frames(p, w)
+
+
+@jit
+def frames(p, w):
+    """The FRAME block of `kinematics` from the joint angles' cos and sin in w's TRIG block.
+
+    Standard DH: ``A_i = Rot_z(theta_i) Trans_z(d_i) Trans_x(a_i) Rot_x(alpha_i)``.
+    """
+    N = int(p[P_NLINK])
+    ol = int(p[P_LINK])
     ob = int(p[P_BASE])
     of = int(p[W_FRAME])
+    ot = int(p[W_TRIG])
     for r in range(9):
         w[of + W_R + r] = p[ob + r]
     for r in range(3):
@@ -245,10 +333,8 @@ def kinematics(p, w, q):
         ca = p[li + L_CA]
         sa = p[li + L_SA]
         d = p[li + L_D]
-        k = int(p[oa + i])
-        th = p[li + L_OFF] + (q[k] if k >= 0 else p[li + L_QLOCK])
-        ct = np.cos(th)
-        st = np.sin(th)
+        ct = w[ot + 2 * i]
+        st = w[ot + 2 * i + 1]
         l00 = ct
         l01 = -st * ca
         l02 = st * sa
@@ -813,6 +899,14 @@ def plant_rhs(p, w, x, u, dx):
     TAU_DIST block, ``P1', P2'`` from (6). u: (n,) valve inputs V. Leaves TAU (and, with the
     wall on, X, V, J, F) of this state in w.
     """
+    joint_trig(p, w, x)
+    _rhs_at_trig(p, w, x, u, dx)
+
+
+@jit
+def _rhs_at_trig(p, w, x, u, dx):
+    """`plant_rhs` with w's TRIG block already at the state's angles (`joint_trig` or
+    `joint_trig_near`)."""
     n = int(p[P_N])
     oq = int(p[W_Q])
     oqd = int(p[W_QD])
@@ -825,7 +919,7 @@ def plant_rhs(p, w, x, u, dx):
     for i in range(n):
         w[oq + i] = x[i]
         w[oqd + i] = x[n + i]
-    kinematics(p, w, w[oq:oq + n])
+    frames(p, w)
     mass_matrix(p, w)
     bias(p, w, w[oqd:oqd + n])
     for i in range(n):
@@ -876,17 +970,25 @@ def rk4_step(p, w, x, u, dt):
     o3 = int(p[W_K3])
     o4 = int(p[W_K4])
     oxs = int(p[W_XS])
+    ot = int(p[W_TRIG])
+    o0 = int(p[W_TRIG0])
+    n2 = 2 * int(p[P_NLINK])
     xs = w[oxs:oxs + m]
     plant_rhs(p, w, x, u, w[o1:o1 + m])
+    for j in range(n2):  # the angles' cos and sin at x, for the later stages
+        w[o0 + j] = w[ot + j]
     for j in range(m):
         xs[j] = x[j] + 0.5 * dt * w[o1 + j]
-    plant_rhs(p, w, xs, u, w[o2:o2 + m])
+    joint_trig_near(p, w, xs, x)
+    _rhs_at_trig(p, w, xs, u, w[o2:o2 + m])
     for j in range(m):
         xs[j] = x[j] + 0.5 * dt * w[o2 + j]
-    plant_rhs(p, w, xs, u, w[o3:o3 + m])
+    joint_trig_near(p, w, xs, x)
+    _rhs_at_trig(p, w, xs, u, w[o3:o3 + m])
     for j in range(m):
         xs[j] = x[j] + dt * w[o3 + j]
-    plant_rhs(p, w, xs, u, w[o4:o4 + m])
+    joint_trig_near(p, w, xs, x)
+    _rhs_at_trig(p, w, xs, u, w[o4:o4 + m])
     for j in range(m):
         x[j] += dt / 6.0 * (w[o1 + j] + 2.0 * w[o2 + j] + 2.0 * w[o3 + j] + w[o4 + j])
     # cavitation floor and relief: every returned state has p_min <= P <= p_max, Pa (the
