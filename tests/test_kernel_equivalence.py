@@ -10,7 +10,7 @@ gone from the code:
   fault), the sum, the sum of absolute values and the count of finite samples of 9
   signals, and the status, computed from the old kernel's output just before it was
   replaced (same machine, same numba). The new kernel must reproduce each sum within
-  ``rtol * sum|x|``: 1e-9 for 16 runs, 1e-5 for 6. Why 1e-5 there: the engine solves M by
+  ``rtol * sum|x|``: 1e-9 for 11 runs, 1e-5 for 11. Why 1e-5 there: the engine solves M by
   LDL^T instead of Cholesky and snaps cos(pi/2) to 0, so its model evaluations differ from
   the old ones by O(1e-16); the paper-ESO variants (model at the true state or the
   readings) and the noisy EKF variants amplify that: their largest relative difference
@@ -19,6 +19,13 @@ gone from the code:
   does the same with its own round-off: the new kernel started one ulp away in q1(0)
   differs from itself by 2.7e-9 (case1 ftc_paper), 6.9e-7 (case1 paper_eso measured),
   1.1e-7 (case2 paper_eso measured) and 1.4e-8 (case1 noisy EKF) after 0.25 s.
+  Five more runs went to 1e-5 when the RK4's later stages took cos and sin by angle
+  addition (`physics.joint_trig_near`, within 2 ulp of libm): case1 ftc_best, jump_hold and
+  gravity_ekf, case2 jump_hold and gravity_ekf. Any rounding change of the physics moves
+  them past 1e-9: the code before it, with FMA contraction in the generated physics,
+  gave 2.5e-9 (case1 ftc_best), 2.1e-7 (case2 jump_hold), 1.5e-7 (case2 gravity_ekf), and
+  with one ulp more model mass 1.8e-9 (case1 gravity_ekf); angle addition gives 1.6e-9,
+  6e-11, 1.3e-7 and 1.7e-9.
 * `test_generated_kernel_equals_the_generic_engine_kernel`: the generated kernel (straight-
   line physics per arm structure) against the same stages over the generic engine physics,
   for the same runs (t_end = 0.1 s): equal to 1e-12 relative.
