@@ -258,17 +258,20 @@ def _cross(a0, a1, a2, b0, b1, b2):
 
 # ---- rigid body, eq. (4) -------------------------------------------------------------------
 @jit
+def _dh_angle(p, i, q):
+    """DH angle ``theta_i = offset_i + q_k`` of link i (the locked angle for a locked link)."""
+    li = int(p[P_LINK]) + i * L_WIDTH
+    k = int(p[int(p[P_ACTIVE]) + i])
+    return p[li + L_OFF] + (q[k] if k >= 0 else p[li + L_QLOCK])
+
+
+@jit
 def joint_trig(p, w, q):
-    """``cos, sin`` of each link's DH angle ``theta_i = offset_i + q_k`` (the locked angle
-    for a locked link) at joint angles ``q`` (n,) rad into w's TRIG block (2N)."""
-    N = int(p[P_NLINK])
-    ol = int(p[P_LINK])
-    oa = int(p[P_ACTIVE])
+    """``cos, sin`` of each link's DH angle (`_dh_angle`) at joint angles ``q`` (n,) rad into
+    w's TRIG block (2N)."""
     ot = int(p[W_TRIG])
-    for i in range(N):
-        li = ol + i * L_WIDTH
-        k = int(p[oa + i])
-        th = p[li + L_OFF] + (q[k] if k >= 0 else p[li + L_QLOCK])
+    for i in range(int(p[P_NLINK])):
+        th = _dh_angle(p, i, q)
         w[ot + 2 * i] = np.cos(th)
         w[ot + 2 * i + 1] = np.sin(th)
 
@@ -276,27 +279,24 @@ def joint_trig(p, w, q):
 @jit
 def joint_trig_near(p, w, q, q0):
     """`joint_trig` at ``q`` from TRIG0, which holds it at ``q0``: by angle addition for each
-    joint with ``|q_k - q0_k| <= NEAR_STEP`` (`_cos_near`), else from libm. Within an RK4
-    step the stage angles differ from the step's start by ``dt qd / 2`` or ``dt qd``, so the
-    three later stages need no libm call (about 8 % of a case-1 step's instructions)."""
-    N = int(p[P_NLINK])
-    ol = int(p[P_LINK])
+    joint with ``|q_k - q0_k| <= NEAR_STEP`` (`_cos_near`), else from libm; a locked link's
+    values are copied. Within an RK4 step the stage angles differ from the step's start by
+    ``dt qd / 2`` or ``dt qd``, so the three later stages need no libm call (about 8 % of a
+    case-1 step's instructions)."""
     oa = int(p[P_ACTIVE])
     ot = int(p[W_TRIG])
     o0 = int(p[W_TRIG0])
-    for i in range(N):
-        li = ol + i * L_WIDTH
-        k = int(p[oa + i])
-        if k >= 0:
-            th = p[li + L_OFF] + q[k]
-            d = th - (p[li + L_OFF] + q0[k])  # exact for th, th0 within 2x (Sterbenz)
-            c0 = w[o0 + 2 * i]
-            s0 = w[o0 + 2 * i + 1]
+    for i in range(int(p[P_NLINK])):
+        c0 = w[o0 + 2 * i]
+        s0 = w[o0 + 2 * i + 1]
+        if int(p[oa + i]) >= 0:
+            th = _dh_angle(p, i, q)
+            d = th - _dh_angle(p, i, q0)  # exact for th, th0 within 2x (Sterbenz)
             w[ot + 2 * i] = _cos_near(th, d, c0, s0)
             w[ot + 2 * i + 1] = _sin_near(th, d, c0, s0)
         else:
-            w[ot + 2 * i] = w[o0 + 2 * i]
-            w[ot + 2 * i + 1] = w[o0 + 2 * i + 1]
+            w[ot + 2 * i] = c0
+            w[ot + 2 * i + 1] = s0
 
 
 @jit
