@@ -232,10 +232,11 @@ def test_generic_rigid_body_matches_model_arm(rng, n):
 
 def test_joint_trig_near_is_cos_and_sin_to_rounding(rng):
     """The RK4's later stages take each joint angle's cos and sin by angle addition from
-    the step's start (`physics.joint_trig_near`): within 2 ulp of libm at the stage angle
-    for every step up to NEAR_STEP (the truncated series of sin d and 1 - cos d included),
-    exactly libm above it, and the start's values when the angles did not move. Locked
-    links keep their constant angle."""
+    the step's start (`physics.joint_trig_near`): within 2 ulp of `joint_trig` at the stage
+    angle for every step up to NEAR_STEP (the truncated series of sin d and 1 - cos d
+    included), exactly `joint_trig` above it (`hydroftc._trig.cos_sin_tab`, checked against
+    libm in tests/test_trig.py), and the start's values when the angles did not move.
+    Locked links keep their constant angle."""
     n = 3
     arm = random_arm(rng, n + 2).lock({0: 0.3, n: -0.5})
     p = pack_params(arm, actuator_table([paper_rotary(2e-4)] * n), Wall(enabled=False).array())
@@ -255,7 +256,7 @@ def test_joint_trig_near_is_cos_and_sin_to_rounding(rng):
             w[trig] = np.nan
             physics.joint_trig_near(p, w, q, q0)
             assert np.max(np.abs(w[trig] - exact)) <= 4.5e-16, d_max
-    # a larger step: libm at the stage angle, bit for bit
+    # a larger step: joint_trig at the stage angle, bit for bit
     q0 = rng.uniform(-4.0, 4.0, n)
     q = q0 + np.array([1.01 * step, -0.3, 2.0])
     physics.joint_trig(p, w, q0)

@@ -10,7 +10,7 @@ gone from the code:
   fault), the sum, the sum of absolute values and the count of finite samples of 9
   signals, and the status, computed from the old kernel's output just before it was
   replaced (same machine, same numba). The new kernel must reproduce each sum within
-  ``rtol * sum|x|``: 1e-9 for 11 runs, 1e-5 for 11. Why 1e-5 there: the engine solves M by
+  ``rtol * sum|x|``: 1e-9 for 10 runs, 1e-5 for 12. Why 1e-5 there: the engine solves M by
   LDL^T instead of Cholesky and snaps cos(pi/2) to 0, so its model evaluations differ from
   the old ones by O(1e-16); the paper-ESO variants (model at the true state or the
   readings) and the noisy EKF variants amplify that: their largest relative difference
@@ -26,6 +26,13 @@ gone from the code:
   gave 2.5e-9 (case1 ftc_best), 2.1e-7 (case2 jump_hold), 1.5e-7 (case2 gravity_ekf), and
   with one ulp more model mass 1.8e-9 (case1 gravity_ekf); angle addition gives 1.6e-9,
   6e-11, 1.3e-7 and 1.7e-9.
+  One more, case2 ftc_best, when every cos and sin came from `hydroftc._trig`'s table
+  (within 1.1e-16 of libm): 1.3e-7, all from one saved sample. At t = 0.1153 s joint 1's
+  s2 of (31) is +4.3e-6 before and -6.1e-6 after (x3d, which goes through the finite-
+  difference derivative x3d' of (31), moved by 2e-8 relative), so the hard sign(s2) of (31)
+  flips and u moves by 3.9e-7 V at that sample against at most 4.5e-10 V at its neighbours.
+  The sliding surface s2 stays near zero by design, so any rounding change can flip its
+  sign at some sample; the same run with q1(0) one ulp larger happens to move it by 1e-10.
 * `test_generated_kernel_equals_the_generic_engine_kernel`: the generated kernel (straight-
   line physics per arm structure) against the same stages over the generic engine physics,
   for the same runs (t_end = 0.1 s): equal to 1e-12 relative.

@@ -19,6 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from .._jit import jit
+from .._trig import cos_sin_tab
 
 __all__ = [
     "Channel",
@@ -117,8 +118,7 @@ def nb_eval(table, counts, ch, t):
     tau = t - row[0]
     if row[1] == KIND_SIN:
         arg = row[4] * tau + row[5]
-        sa = np.sin(arg)
-        ca = np.cos(arg)
+        ca, sa = cos_sin_tab(arg)  # inline, no libm call (hydroftc._trig)
         return (row[2] + row[3] * sa, row[3] * row[4] * ca, -row[3] * row[4] * row[4] * sa)
     v = 0.0
     d1 = 0.0

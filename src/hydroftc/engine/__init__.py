@@ -8,8 +8,9 @@ Modules:
   the disturbance input TAU_DIST and the FLAG output); `work_views` names the blocks of w,
   `structure_entries` lists what a generated module bakes in.
 * `physics`: the generic implementation for any n, numba-compiled, ``(p, w, ...)`` float64
-  arguments only: `physics.kinematics` (`joint_trig`, then `frames`), `joint_trig_near` (the
-  RK4's later stages: angle addition from the step's start), `fk`, `jacobian`, `jacobian_dot_qd`, `rnea`, `bias`, `gravity`,
+  arguments only: `physics.kinematics` (`joint_trig`: cos and sin from
+  `hydroftc._trig`, then `frames`), `joint_trig_near` (the RK4's later stages: angle
+  addition from the step's start), `fk`, `jacobian`, `jacobian_dot_qd`, `rnea`, `bias`, `gravity`,
   `passivity_torque`, `mass_matrix`, `ldl_factor`, `ldl_solve`, the per-joint actuator
   functions (`geometry`, `valve_flows`, `chamber_rates`, `actuator_torque`, `x3_terms`,
   `valve_x3_rate`), `wall_force`, `plant_outputs`, `plant_rhs`, `rk4_step`, and the fused

@@ -229,8 +229,6 @@ class _SymNumpy:
         return call
 
 
-_SymNumpy.cos = staticmethod(_SymNumpy._f("cos", math.cos))
-_SymNumpy.sin = staticmethod(_SymNumpy._f("sin", math.sin))
 _SymNumpy.sqrt = staticmethod(_SymNumpy._f("sqrt", math.sqrt))
 _SymNumpy.uintp = staticmethod(int)  # `physics._at`: indices are plain ints when traced
 
@@ -309,10 +307,17 @@ class _View:
 
 # ---- tracing -------------------------------------------------------------------------------
 def _primitive(name, fn):
+    pair = name in physics.PAIR_PRIMITIVES
+
     def call(*args):
         if all(_is_const(a) for a in args):
-            return fn(*[float(a) for a in args])
-        return _graph_of(*args).node("call", name, *[_ref(a) for a in args])
+            out = fn(*[float(a) for a in args])
+            return tuple(float(v) for v in out) if pair else out
+        g = _graph_of(*args)
+        c = g.node("call", name, *[_ref(a) for a in args])
+        if pair:  # the call's value is a tuple: one node per item ("0", "1": not node ids)
+            return g.node("item", c.i, "0"), g.node("item", c.i, "1")
+        return c
     return call
 
 
@@ -323,7 +328,8 @@ def _traced_namespace() -> dict:
     ns["np"] = _SymNumpy
     for name, obj in vars(physics).items():
         py = getattr(obj, "py_func", None)
-        if py is None and isinstance(obj, types.FunctionType) and obj.__module__ == physics.__name__:
+        if py is None and isinstance(obj, types.FunctionType) and (
+                obj.__module__ == physics.__name__ or name in physics.BRANCHING_PRIMITIVES):
             py = obj  # NUMBA_DISABLE_JIT=1: the decorator returned the function itself
         if py is None:
             continue
@@ -352,10 +358,12 @@ def _emit_expr(g: _Graph, node: tuple) -> str:
         return f"{_fmt(g, node[1])} {op} {_fmt(g, node[2])}"
     if op == "neg":
         return f"-{_fmt(g, node[1])}"
-    if op in ("cos", "sin", "sqrt"):
+    if op == "sqrt":
         return f"np.{op}({_fmt(g, node[1])})"
     if op == "call":
         return f"{node[1]}({', '.join(_fmt(g, a) for a in node[2:])})"
+    if op == "item":
+        return f"t{node[1]}[{node[2]}]"
     raise AssertionError(op)
 
 

@@ -10,7 +10,9 @@ values to write a straight-line module per arm structure; hence two rules for th
 * a branch may test only structure (sizes, which joints are active, actuator kind, wall on,
   with_gravity); a branch on a run-time value lives in one of the small scalar functions
   listed in `BRANCHING_PRIMITIVES`, which the generated code calls as they are;
-* only ``np.cos``, ``np.sin``, ``np.sqrt``, ``np.uintp`` (`_at`) and arithmetic on scalars.
+* only ``np.sqrt``, ``np.uintp`` (`_at`) and arithmetic on scalars; cos and sin come from
+  the primitives ``cos_sin_tab`` (`hydroftc._trig`: inline, no libm call) and
+  ``_cos_sin_near``, which return a pair (`PAIR_PRIMITIVES`).
 
 Equations (see `hydroftc.model.arm`, `hydroftc.model.hydraulics`, `hydroftc.model.plant`)::
 
@@ -29,6 +31,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._jit import jit
+from .._trig import add_small_angle, cos_sin_tab
 from ..model.arm import (
     L_A,
     L_CA,
@@ -123,7 +126,9 @@ __all__ = [
 # Scalar functions with a branch on a run-time value: the code generator emits calls to them.
 BRANCHING_PRIMITIVES = ("_signed_root", "_root_select", "_root_select_ge", "_saturate",
                         "_limit_rate", "_floor", "_wall_normal", "_flag_not_positive", "_clip",
-                        "_cos_near", "_sin_near")
+                        "_cos_sin_near", "cos_sin_tab")
+# Those of them that return a pair (cos, sin).
+PAIR_PRIMITIVES = ("_cos_sin_near", "cos_sin_tab")
 
 # `_cos_near`, `_sin_near`: the largest angle step (rad) taken by angle addition. Below it the
 # truncated series of sin d and 1 - cos d are exact to far below rounding (their first omitted
@@ -225,30 +230,13 @@ def _flag_not_positive(flag, d):
 
 
 @jit
-def _small_angle(d):
-    """``sin d`` and ``1 - cos d`` by their series to d^5 and d^6, for ``|d| <= NEAR_STEP``."""
-    d2 = d * d
-    return (d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0)),
-            0.5 * d2 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0)))
-
-
-@jit
-def _cos_near(th, d, c0, s0):
-    """``cos(th)`` for ``th = th0 + d`` from ``c0, s0 = cos(th0), sin(th0)``: angle addition,
-    ``cos(th0 + d) = c0 - (s0 sin d + c0 (1 - cos d))``, when ``|d| <= NEAR_STEP``."""
+def _cos_sin_near(th, d, c0, s0):
+    """``cos(th), sin(th)`` for ``th = th0 + d`` from ``c0, s0 = cos(th0), sin(th0)``: angle
+    addition (`hydroftc._trig.add_small_angle`) when ``|d| <= NEAR_STEP``, else the table's
+    (`hydroftc._trig.cos_sin_tab`)."""
     if abs(d) <= NEAR_STEP:
-        sd, vd = _small_angle(d)
-        return c0 - (s0 * sd + c0 * vd)
-    return np.cos(th)
-
-
-@jit
-def _sin_near(th, d, c0, s0):
-    """``sin(th)`` likewise: ``sin(th0 + d) = s0 + (c0 sin d - s0 (1 - cos d))``."""
-    if abs(d) <= NEAR_STEP:
-        sd, vd = _small_angle(d)
-        return s0 + (c0 * sd - s0 * vd)
-    return np.sin(th)
+        return add_small_angle(c0, s0, d)
+    return cos_sin_tab(th)
 
 
 @jit
@@ -271,9 +259,9 @@ def joint_trig(p, w, q):
     w's TRIG block (2N)."""
     ot = int(p[W_TRIG])
     for i in range(int(p[P_NLINK])):
-        th = _dh_angle(p, i, q)
-        w[ot + 2 * i] = np.cos(th)
-        w[ot + 2 * i + 1] = np.sin(th)
+        c, s = cos_sin_tab(_dh_angle(p, i, q))  # inline, no libm call
+        w[ot + 2 * i] = c
+        w[ot + 2 * i + 1] = s
 
 
 @jit
@@ -292,8 +280,9 @@ def joint_trig_near(p, w, q, q0):
         if int(p[oa + i]) >= 0:
             th = _dh_angle(p, i, q)
             d = th - _dh_angle(p, i, q0)  # exact for th, th0 within 2x (Sterbenz)
-            w[ot + 2 * i] = _cos_near(th, d, c0, s0)
-            w[ot + 2 * i + 1] = _sin_near(th, d, c0, s0)
+            c, s = _cos_sin_near(th, d, c0, s0)
+            w[ot + 2 * i] = c
+            w[ot + 2 * i + 1] = s
         else:
             w[ot + 2 * i] = c0
             w[ot + 2 * i + 1] = s0
@@ -712,8 +701,9 @@ def geometry(p, i, q):
     r1 = _at(p, oh + H_R1)
     r2 = _at(p, oh + H_R2)
     ang = q + _at(p, oh + H_PHI)
-    L = _floor(np.sqrt(r1 * r1 + r2 * r2 - 2.0 * r1 * r2 * np.cos(ang)), 1e-12)
-    return L - _at(p, oh + H_LRET), r1 * r2 * np.sin(ang) / L
+    ca, sa = cos_sin_tab(ang)
+    L = _floor(np.sqrt(r1 * r1 + r2 * r2 - 2.0 * r1 * r2 * ca), 1e-12)
+    return L - _at(p, oh + H_LRET), r1 * r2 * sa / L
 
 
 @jit
