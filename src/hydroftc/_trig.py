@@ -3,7 +3,8 @@
 A libm ``sincos`` is a real call of about 110 instructions, and the x86-64 calling convention
 saves no vector register, so every float live across it is spilled to the stack and loaded
 again. The closed loop evaluates the joint angles' cos and sin at every plant stage, in the
-controller's and the observers' models and in the references: 14 calls a case-1 step.
+controller's and the observers' models and in the references: 8 calls a case-1 step were
+left after the RK4's later stages took angle addition (`physics.joint_trig_near`).
 `cos_sin_tab` takes them from the nearest node ``th_k = k TRIG_GRID`` of a table
 of ``math.cos``, ``math.sin`` (libm, at import) by angle addition::
 
@@ -16,10 +17,11 @@ TRIG_REACH are first reduced by whole turns (Cody and Waite: ``2 pi`` in a short
 whose multiples are exact, and a low part), up to TRIG_REDUCE; libm beyond that and for
 nan or inf.
 
-Accuracy: within 1.2e-16 of libm in absolute value (the rounding of the table entry, plus the
-correction's rounding; ``tests/test_trig.py``), below the rounding of the angle itself for
-``|th| >= 1``. Relative accuracy near a zero of cos or sin is absolute accuracy there, as for
-any angle that was rounded before the call.
+Accuracy (``tests/test_trig.py``): within 1.2e-16 of libm in absolute value over the table's
+reach (the rounding of the table entry, plus the correction's), 3.4e-16 for reduced angles
+(the reduced angle's own rounding). That is the size of the rounding of the angle itself
+near 1 rad (1.1e-16), and below it for larger angles (3.6e-15 at 38 rad). Near a zero of
+cos or sin the relative accuracy is that absolute accuracy, as for any rounded angle.
 """
 
 from __future__ import annotations

@@ -485,13 +485,15 @@ def _generic_source(name: str) -> str:
 @functools.cache
 def _physics_hash() -> str:
     """Hash of every source a generated module depends on: the generic physics, this
-    generator, the layout and the column constants of the model modules. Computed once
-    per process (the modules are imported once: their code cannot change under it)."""
+    generator, the layout, the column constants of the model modules and `hydroftc._trig`
+    (its primitives inline into the generated code). Computed once per process (the
+    modules are imported once: their code cannot change under it)."""
+    from .. import _trig
     from ..model import arm, environment, hydraulics
     from . import layout
 
     h = hashlib.sha256()
-    for mod in (physics, sys.modules[__name__], layout, arm, environment, hydraulics):
+    for mod in (physics, sys.modules[__name__], layout, arm, environment, hydraulics, _trig):
         h.update(Path(mod.__file__).read_bytes())
     return h.hexdigest()
 

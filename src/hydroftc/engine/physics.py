@@ -130,9 +130,10 @@ BRANCHING_PRIMITIVES = ("_signed_root", "_root_select", "_root_select_ge", "_sat
 # Those of them that return a pair (cos, sin).
 PAIR_PRIMITIVES = ("_cos_sin_near", "cos_sin_tab")
 
-# `_cos_near`, `_sin_near`: the largest angle step (rad) taken by angle addition. Below it the
-# truncated series of sin d and 1 - cos d are exact to far below rounding (their first omitted
-# terms, d^7/5040 and d^8/40320, are under 2e-18 at 1e-2); above it libm is called.
+# `_cos_sin_near`: the largest angle step (rad) taken by angle addition from a given angle.
+# Below it the truncated series of sin d and 1 - cos d are exact to far below rounding (their
+# first omitted terms, d^7/5040 and d^8/40320, are under 2e-18 at 1e-2); above it the table
+# of `hydroftc._trig` is used.
 NEAR_STEP = 1e-2
 
 
@@ -267,10 +268,10 @@ def joint_trig(p, w, q):
 @jit
 def joint_trig_near(p, w, q, q0):
     """`joint_trig` at ``q`` from TRIG0, which holds it at ``q0``: by angle addition for each
-    joint with ``|q_k - q0_k| <= NEAR_STEP`` (`_cos_near`), else from libm; a locked link's
-    values are copied. Within an RK4 step the stage angles differ from the step's start by
-    ``dt qd / 2`` or ``dt qd``, so the three later stages need no libm call (about 8 % of a
-    case-1 step's instructions)."""
+    joint with ``|q_k - q0_k| <= NEAR_STEP`` (`_cos_sin_near`), else from `joint_trig`'s
+    table; a locked link's values are copied. Within an RK4 step the stage angles differ
+    from the step's start by ``dt qd / 2`` or ``dt qd``: cheaper than the table's lookup
+    (measured: 400 instructions a case-1 step, docs/performance.md, eleventh stop)."""
     oa = int(p[P_ACTIVE])
     ot = int(p[W_TRIG])
     o0 = int(p[W_TRIG0])
