@@ -1015,13 +1015,18 @@ def run_loop(inp, buf, step0, step1, row0):
     fgu = scr[SCR_FGU]
     p_plant, wp, x, sense_in, sense_buf = _plant_views(inp, buf)
     row = row0
+    # kc = step // ctrl_every, ctrl_phase = step % ctrl_every, save_phase = step % save_every,
+    # counted instead of divided: an integer division is 26 cycles (4 a step were)
+    kc = step0 // ctrl_every
+    ctrl_phase = step0 % ctrl_every
+    save_phase = step0 % save_every
     for step in range(step0, min(step1, n_steps + 1)):
         first = step == 0
         t = step / steps_per_s if steps_per_s > 0.0 else step * dt
-        if step % ctrl_every == 0:
+        if ctrl_phase == 0:
             # ---- references and sensors ----------------------------------------------
             fd_on = _references(traj, traj_counts, mode, t, sig, ax)
-            _sense(sense_in, sense_buf, step // ctrl_every, t, h, fd_on, y, fm, f1, f2)
+            _sense(sense_in, sense_buf, kc, t, h, fd_on, y, fm, f1, f2)
             _actuator_states(p_m, pm, x3m)
             if first:
                 _start_loop(mode, sig, lev, zl, q_ref, v0)
@@ -1029,7 +1034,6 @@ def run_loop(inp, buf, step0, step1, row0):
             _levant(lev, y, h, line_gains, qd_m)
             if oracle:
                 _oracle_state(x, oracle_q, oracle_qd)
-            kc = step // ctrl_every
             # ---- estimator dispatch (a generated kernel replaces this block for its set) ----
             # one branch per estimator of the set (static tuple indices): the call gets only
             # that estimator's params and state (the whole tuples would pass every array of
@@ -1062,7 +1066,7 @@ def run_loop(inp, buf, step0, step1, row0):
             _inner_controller(p_m, wm, fb, cfg, st, h, first, sig, ax, mem, scr, pm, zl, u)
             nb_leakage_step(eso, zl, x3m, fgu)
         # ---- save, plant step, check ---------------------------------------------------
-        if step % save_every == 0 and row < n_rows:
+        if save_phase == 0 and row < n_rows:
             _save_row(sense_in, sense_buf, sig_off, sig, ax, eout, u, mem, zl, out, row, mode)
             row += 1
         if step == n_steps:
@@ -1071,6 +1075,13 @@ def run_loop(inp, buf, step0, step1, row0):
         _check_state(p_plant, wp, x, status, t_fail, step, dt)
         if status[STATUS_CODE] != ST_OK:
             break
+        ctrl_phase += 1
+        if ctrl_phase == ctrl_every:
+            ctrl_phase = 0
+            kc += 1
+        save_phase += 1
+        if save_phase == save_every:
+            save_phase = 0
     return row
 
 
