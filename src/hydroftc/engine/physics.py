@@ -270,8 +270,9 @@ def joint_trig_near(p, w, q, q0):
     """`joint_trig` at ``q`` from TRIG0, which holds it at ``q0``: by angle addition for each
     joint with ``|q_k - q0_k| <= NEAR_STEP`` (`_cos_sin_near`), else from `joint_trig`'s
     table; a locked link's values are copied. Within an RK4 step the stage angles differ
-    from the step's start by ``dt qd / 2`` or ``dt qd``: cheaper than the table's lookup
-    (measured: 400 instructions a case-1 step, docs/performance.md, eleventh stop)."""
+    from the step's start by ``dt qd / 2`` or ``dt qd``: the table at all four stages cost
+    400 more instructions a case-1 step (measured with the table's first, divided series:
+    docs/performance.md, eleventh stop; not measured again since)."""
     oa = int(p[P_ACTIVE])
     ot = int(p[W_TRIG])
     o0 = int(p[W_TRIG0])
