@@ -1,14 +1,39 @@
 """Levant's robust exact differentiator (Remark 1): exactness, discretisation and noise laws."""
 
+import math
+from fractions import Fraction
+
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from hydroftc._jit import jit
 from hydroftc.estimation.levant import (
     levant_differentiate,
     levant_gains,
     nb_levant_step,
     nb_levant_step_taylor,
+    two_thirds_power,
 )
+
+# `two_thirds_power`'s bound in units in the last place of the result (its docstring)
+TWO_THIRDS_ULP = 1.4
+MIN_NORMAL = np.finfo(np.float64).tiny
+
+
+@jit
+def _two_thirds_all(a, out):
+    for i in range(a.shape[0]):
+        out[i] = two_thirds_power(a[i])
+
+
+def _within_ulps(a, y, ulps):
+    """Whether ``|y - a^(2/3)| <= ulps * ulp(y)``, decided exactly: ``a`` and ``y`` are
+    rationals, and so is ``(y +- ulps ulp(y))^3`` against ``a^2``."""
+    a2 = Fraction(a) ** 2
+    u = Fraction(ulps) * Fraction(math.ulp(y))
+    return (Fraction(y) - u) ** 3 <= a2 <= (Fraction(y) + u) ** 3
 
 
 def _errors(z, t, t_after):
@@ -141,10 +166,8 @@ def test_step_with_precomputed_line_gains_is_bit_identical(order):
 def test_line_power_is_the_homogeneous_power():
     """`_line_power(a, p)` is ``a^((p-1)/p)``. For p = 2 it is the square root, rounded
     correctly (checked exactly, in rationals), and within one unit in the last place of
-    the C library's ``pow(a, 0.5)`` that it replaced; p >= 3 is that pow itself; p = 1
-    gives 1."""
-    from fractions import Fraction
-
+    the C library's ``pow(a, 0.5)`` that it replaced; p = 3 is `two_thirds_power`, p >= 4
+    the library's pow; p = 1 gives 1."""
     from numba import njit
 
     from hydroftc.estimation.levant import _line_power
@@ -164,10 +187,49 @@ def test_line_power_is_the_homogeneous_power():
     a = rng.random(400_000) * np.exp(rng.uniform(-40.0, 5.0, 400_000))
     a = np.concatenate([a, [0.0, 1.0, 4.0, 1e-300, 5e-324, 1e300]])
     assert worst_ulps(a, 2, 0.5) <= 1.0
-    assert worst_ulps(a, 3, 2.0 / 3.0) == 0.0
+    y = np.empty_like(a)
+    _two_thirds_all(a, y)
+    assert all(_line_power(float(v), 3) == w for v, w in zip(a[:300], y[:300], strict=True))
     assert worst_ulps(a, 5, 4.0 / 5.0) == 0.0
     for v in a[:300]:
         r = _line_power(float(v), 2)
         half = Fraction(float(np.spacing(r))) / 2
         assert (Fraction(r) - half) ** 2 <= Fraction(float(v)) <= (Fraction(r) + half) ** 2
     assert _line_power(0.3, 1) == 1.0
+
+
+def test_two_thirds_power_exact_to_its_bound(rng):
+    """`two_thirds_power` (the second-order differentiator's top line, compiled) is within
+    1.4 ulp of the exact a^(2/3) over the whole normal range, at its ends, at perfect
+    cubes and in the differentiator's own range; ``pow(a, 2/3)`` is not (its exponent
+    is rounded), which is why the kernel does not use it."""
+    a = np.concatenate([
+        np.exp(rng.uniform(math.log(MIN_NORMAL), math.log(np.finfo(np.float64).max), 2000)),
+        rng.uniform(1.0, 8.0, 500),  # one period of the seed's error
+        np.exp(rng.uniform(math.log(1e-9), math.log(0.1), 500)),
+        [MIN_NORMAL, np.nextafter(MIN_NORMAL, 1.0), np.finfo(np.float64).max, 1.0, 8.0, 0.125],
+    ])
+    y = np.empty_like(a)
+    _two_thirds_all(a, y)
+    bad = [(v, w) for v, w in zip(a, y, strict=True) if not _within_ulps(v, w, TWO_THIRDS_ULP)]
+    assert not bad, bad[:5]
+    assert two_thirds_power(8.0) == 4.0 and two_thirds_power(27.0) == 9.0  # exact cubes
+    assert 8.0 ** (2.0 / 3.0) != 4.0  # the library's pow: the rounded exponent shows
+    small = a[2500:3000]
+    assert sum(not _within_ulps(v, v ** (2.0 / 3.0), TWO_THIRDS_ULP) for v in small) > 10
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(min_value=MIN_NORMAL, max_value=np.finfo(np.float64).max))
+def test_two_thirds_power_property(a):
+    y = np.empty(1)
+    _two_thirds_all(np.array([a]), y)
+    assert _within_ulps(a, float(y[0]), TWO_THIRDS_ULP)
+
+
+def test_two_thirds_power_outside_the_normal_range_is_pow():
+    """Zero, subnormals, inf and nan go to the library's pow, bit for bit."""
+    a = np.array([0.0, 5e-324, 1e-310, np.nextafter(MIN_NORMAL, 0.0), np.inf, np.nan])
+    y = np.empty_like(a)
+    _two_thirds_all(a, y)
+    np.testing.assert_array_equal(y, a ** (2.0 / 3.0))

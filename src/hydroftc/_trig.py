@@ -1,4 +1,4 @@
-"""Cosine and sine inline in compiled code: angle addition from a table of libm's values.
+"""Cosine, sine and tanh inline in compiled code: addition formulas from tables.
 
 A libm ``sincos`` is a real call of about 110 instructions, and the x86-64 calling convention
 saves no vector register, so every float live across it is spilled to the stack and loaded
@@ -22,18 +22,27 @@ reach (the rounding of the table entry, plus the correction's), 3.4e-16 for redu
 (the reduced angle's own rounding). That is the size of the rounding of the angle itself
 near 1 rad (1.1e-16), and below it for larger angles (3.6e-15 at 38 rad). Near a zero of
 cos or sin the relative accuracy is that absolute accuracy, as for any rounded angle.
+
+`tanh_tab` replaces libm's ``tanh`` (about 70 instructions with its ``expm1``, and the same
+spills) in the controller's boundary layer (30) the same way: the nearest node of a table of
+``tanh`` on the grid TANH_GRID (a double-double from 50-digit decimal arithmetic, so the
+table adds no rounding of its own) and the addition formula
+``tanh(x_k + d) = t_k + tanh d (1 - t_k^2) / (1 + t_k tanh d)``; below TANH_SERIES the
+Taylor series itself, beyond TANH_REACH +-1. Within 0.6 ulp of the exact value
+(``tests/test_trig.py``, against decimal arithmetic; libm's ``tanh`` is within 1.2).
 """
 
 from __future__ import annotations
 
 import math
+from decimal import Decimal, localcontext
 
 import numpy as np
 
 from ._jit import jit
 
-__all__ = ["TRIG_GRID", "TRIG_REACH", "TRIG_REDUCE", "TRIG_TABLE", "add_small_angle",
-           "cos_sin_tab"]
+__all__ = ["TANH_GRID", "TANH_REACH", "TANH_SERIES", "TANH_TABLE", "TRIG_GRID", "TRIG_REACH",
+           "TRIG_REDUCE", "TRIG_TABLE", "add_small_angle", "cos_sin_tab", "tanh_tab"]
 
 TRIG_GRID = 2.0 ** -6
 # Joint angles (DH offset plus joint angle) of an arm within two turns either way need no
@@ -86,3 +95,60 @@ def cos_sin_tab(th):
     if k < 0:
         return np.cos(th), np.sin(th)
     return add_small_angle(TRIG_TABLE[2 * k], TRIG_TABLE[2 * k + 1], d)
+
+
+TANH_GRID = 2.0 ** -6
+# tanh(x) rounds to 1 for x > 19.07 (1 - tanh x = 2 e^(-2x) is below half an ulp of 1)
+TANH_REACH = 20.0
+# Below, the correction of the addition formula would be a large part of tanh itself, and
+# its rounding with it: the series (to x^13; the first omitted term is 1e-20 relative).
+TANH_SERIES = 2.0 ** -4
+_TANH_NODES = int(TANH_REACH / TANH_GRID)
+
+
+def _tanh_table() -> np.ndarray:
+    """``(hi, lo, 1 - tanh^2)`` of the nodes ``k TANH_GRID``, k = 0 .. _TANH_NODES, flat:
+    ``hi + lo`` is tanh of the node to 2^-106, from ``e^(2x)`` in 50-digit decimal
+    arithmetic (one multiplication per node: 14 ms at import)."""
+    out = []
+    with localcontext() as ctx:
+        ctx.prec = 50
+        step = (Decimal(2) * Decimal(TANH_GRID)).exp()
+        e2x = Decimal(1)
+        for _ in range(_TANH_NODES + 1):
+            th = (e2x - 1) / (e2x + 1)
+            hi = float(th)
+            out += [hi, float(th - Decimal(hi)), float(1 - th * th)]
+            e2x *= step
+    return np.array(out)
+
+
+TANH_TABLE = _tanh_table()
+# Taylor coefficients of tanh, x^3 .. x^13
+_T3, _T5, _T7 = -1.0 / 3.0, 2.0 / 15.0, -17.0 / 315.0
+_T9, _T11, _T13 = 62.0 / 2835.0, -1382.0 / 155925.0, 21844.0 / 6081075.0
+
+
+@jit
+def tanh_tab(x):
+    """``tanh(x)`` inline (module docstring): the series below TANH_SERIES, the table's
+    nearest node and the addition formula up to TANH_REACH, ``+-1`` beyond; nan for nan.
+    ``tanh d`` of the offset ``|d| <= TANH_GRID / 2`` to d^7 (the d^9 term is 3e-19
+    relative)."""
+    ax = abs(x)
+    if ax < TANH_SERIES:
+        x2 = ax * ax
+        y = ax + ax * (x2 * (_T3 + x2 * (_T5 + x2 * (_T7 + x2 * (_T9 + x2 * (_T11
+                                                                          + x2 * _T13))))))
+    elif ax < TANH_REACH:
+        k = int(ax * (1.0 / TANH_GRID) + 0.5)
+        d = ax - k * TANH_GRID  # exact: the grid is a power of two
+        d2 = d * d
+        td = d + d * d2 * (_T3 + d2 * (_T5 + d2 * _T7))
+        hi = TANH_TABLE[3 * k]
+        y = hi + (TANH_TABLE[3 * k + 1] + td * TANH_TABLE[3 * k + 2] / (1.0 + hi * td))
+    elif ax >= TANH_REACH:
+        y = 1.0
+    else:
+        return x  # nan
+    return math.copysign(y, x)

@@ -133,12 +133,15 @@ def nb_fault_values(faults, state, t, dt, force_desired_on, in_contact, enc, for
 
     `state` (n_faults,) holds the rate limiters' outputs and is advanced by `dt`.
     """
-    for j in range(enc.shape[0]):
+    n = enc.shape[0]
+    # One loop for both: LLVM turns a loop that only zeroes one array into a call of
+    # memset, and every float live in the caller is spilled around a call.
+    for j in range(n):
         enc[j] = 0.0
+        pres[j] = 0.0
+        pres[n + j] = 0.0
     for j in range(3):
         force[j] = 0.0
-    for j in range(pres.shape[0]):
-        pres[j] = 0.0
     for k in range(faults.shape[0]):
         row = faults[k]
         v = _profile(row, t)

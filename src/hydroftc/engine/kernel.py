@@ -63,6 +63,7 @@ from numba import prange
 
 from hydroftc._jit import jit, jit_alloc, jit_inline, jit_loop, jit_parallel, jit_stage
 from hydroftc._linalg import cholesky_apply, cholesky_factor
+from hydroftc._trig import tanh_tab
 from hydroftc.control.fbsmc import nb_sign
 from hydroftc.control.ik import nb_dls_solve
 from hydroftc.control.impedance import nb_impedance_step
@@ -769,7 +770,7 @@ def _inner_controller(p_m, wm, fb, cfg, st, h, first, sig, ax, mem, scr, pm, zl,
     oj = int(p_m[W_J])
     for j in range(n):
         tau_d = hvec[j] + delta_hat[j] - fb[j, FB_K1] * s1v[j] \
-            - fb[j, FB_ETA1] * np.tanh(s1v[j] / st[R_DELTA])
+            - fb[j, FB_ETA1] * tanh_tab(s1v[j] / st[R_DELTA])
         for k in range(3):
             tau_d -= wm[oj + k * n + j] * F_c[k]
         f_j, dxdq, psi1, psi2 = x3_drift(p_m, j, q_c[j], qd_c[j])

@@ -52,6 +52,7 @@ __all__ = [
     "nb_levant_step",
     "nb_levant_step_gains",
     "nb_levant_step_taylor",
+    "two_thirds_power",
 ]
 
 # Levant (2003): lam_0 .. lam_5, indexed by the homogeneity degree (lam_0 in the last line).
@@ -74,16 +75,54 @@ def levant_gains(order: int) -> np.ndarray:
     return np.array(_LEVANT_2003[order::-1], dtype=np.float64)
 
 
+# Seed of `two_thirds_power`: the float with bits ``_INV_CBRT_SEED - bits(a) // 3`` is
+# a^(-1/3) within 3.5 % for every normal a (the bits are about 2^52 (log2 x + 1023); the
+# constant is the scan's best over one period of the exponent, a in [1, 8)).
+_INV_CBRT_SEED = 0x553EF10CB295E9E2
+_MIN_NORMAL = 2.2250738585072014e-308
+_MAX_FLOAT = 1.7976931348623157e308
+_THIRD = 1.0 / 3.0
+_TWO_NINTHS = 2.0 / 9.0
+
+
+@jit
+def two_thirds_power(a):
+    """``a^(2/3)`` for ``a >= 0``, inline: within 1.4 units in the last place of the exact
+    value for every normal ``a`` (``tests/test_levant.py`` checks it in exact rational
+    arithmetic), in about 40 instructions against ``pow``'s 130.
+
+    ``pow(a, 2.0 / 3.0)`` is not a^(2/3): its exponent is rounded (by 3.7e-17), which
+    moves the result by ``3.7e-17 |ln a|`` relative, up to 7 units in the last place for
+    the differentiator's errors of 1e-9 to 0.1. Here ``r = a^(-1/3)`` comes from a seed
+    of its bits (`_INV_CBRT_SEED`) and two third-order steps of
+    ``r <- r (1 - h)^(-1/3) = r (1 + h/3 + 2 h^2 / 9 + ...)``, ``h = 1 - a r^3``
+    (3.5 % -> 2e-4 -> 4e-11), then ``y = a r`` and one first-order correction
+    ``y (1 + h / 3)``. ``a r^3`` is formed as ``(a r) r^2``, whose factors stay normal at
+    both ends of the range. Zero, subnormals, inf and nan go to ``pow``."""
+    if not (a >= _MIN_NORMAL and a <= _MAX_FLOAT):
+        return a ** (2.0 / 3.0)
+    r = np.int64(_INV_CBRT_SEED - np.float64(a).view(np.int64) // 3).view(np.float64)
+    for _ in range(2):
+        h = 1.0 - (a * r) * (r * r)
+        r = r + r * (h * (_THIRD + h * _TWO_NINTHS))
+    y = a * r
+    h = 1.0 - y * (r * r)
+    return y + y * (h * _THIRD)
+
+
 @jit
 def _line_power(a, p):
     """``a^((p-1)/p)`` for a line of homogeneity degree p, ``a >= 0``: 1 for p = 1, the
     square root for p = 2 (correctly rounded, and a fifth of the cost of the C library's
     ``pow(a, 0.5)``, which is off by one unit in the last place for about 1 value in
-    1300), ``pow`` otherwise."""
+    1300), `two_thirds_power` for p = 3 (the second-order differentiator's top line),
+    ``pow`` otherwise."""
     if p == 1:
         return 1.0
     if p == 2:
         return np.sqrt(a)
+    if p == 3:
+        return two_thirds_power(a)
     return a ** ((p - 1.0) / p)
 
 
