@@ -140,15 +140,16 @@ def nb_jump_hold_step(P, S, y, acc_model):
         z0 = S.zj[j, 0]
         z1 = S.zj[j, 1]
         z2 = S.zj[j, 2]
-        for r_ in range(3):
-            if gated:
+        a = acc_model[j]  # once: the stores to S.zj may alias it, as far as LLVM knows
+        if gated:
+            for r_ in range(3):
                 S.zj[j, r_] = (P.Phi_open[r_, 0] * z0 + P.Phi_open[r_, 1] * z1
-                               + P.Phi_open[r_, 2] * z2 + P.Gam_open[r_, 1] * (acc_model[j]))
-                if r_ == 1:
-                    S.zj[j, 1] += P.Gam_open[1, 1] * z2  # disturbance held during the gap
-            else:
+                               + P.Phi_open[r_, 2] * z2 + P.Gam_open[r_, 1] * a)
+            S.zj[j, 1] += P.Gam_open[1, 1] * z2  # disturbance held during the gap
+        else:
+            for r_ in range(3):
                 S.zj[j, r_] = (P.Phi[r_, 0] * z0 + P.Phi[r_, 1] * z1 + P.Phi[r_, 2] * z2
-                               + P.Gam[r_, 0] * yc + P.Gam[r_, 1] * acc_model[j])
+                               + P.Gam[r_, 0] * yc + P.Gam[r_, 1] * a)
 
 
 @jit
