@@ -160,21 +160,34 @@ def nb_levant_line_gains(lambdas, L, out):
 
 
 @jit
+def _gain_line(z, i, k, ref, dt, gi):
+    """Line ``i`` of `nb_levant_step_gains` (degree ``p = k + 1 - i``), in place; returns
+    its ``v_i``, the next line's reference."""
+    e = z[i] - ref
+    s = 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
+    mag = _line_power(abs(e), k + 1 - i)
+    v = gi * mag * s
+    if i < k:
+        v += z[i + 1]
+    z[i] += dt * v
+    return v
+
+
+@jit
 def nb_levant_step_gains(z, f, dt, g):
     """`nb_levant_step` with the factors ``g`` of `nb_levant_line_gains` (same arithmetic,
-    bit for bit: ``-lambda_i L^(1/p)`` is the left-most product of each line there)."""
+    bit for bit: ``-lambda_i L^(1/p)`` is the left-most product of each line there).
+    The second order (the kernel's default) is unrolled, so each line's degree is a
+    constant that selects its power at compile time."""
     k = z.shape[0] - 1
+    if k == 2:
+        v = _gain_line(z, 0, 2, f, dt, g[0])
+        v = _gain_line(z, 1, 2, v, dt, g[1])
+        _gain_line(z, 2, 2, v, dt, g[2])
+        return
     ref = f
     for i in range(k + 1):
-        p = k + 1 - i
-        e = z[i] - ref
-        s = 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
-        mag = _line_power(abs(e), p)
-        v = g[i] * mag * s
-        if i < k:
-            v += z[i + 1]
-        z[i] += dt * v
-        ref = v
+        ref = _gain_line(z, i, k, ref, dt, g[i])
 
 
 @jit
