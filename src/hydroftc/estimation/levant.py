@@ -127,6 +127,20 @@ def _line_power(a, p):
 
 
 @jit
+def _gain_line(z, i, k, ref, dt, gi):
+    """Line ``i`` (degree ``p = k + 1 - i``) of one explicit-Euler step, in place, with its
+    factor ``gi = -lambda_i L^(1/p)``; returns its ``v_i``, the next line's reference."""
+    e = z[i] - ref
+    s = 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
+    mag = _line_power(abs(e), k + 1 - i)
+    v = gi * mag * s
+    if i < k:
+        v += z[i + 1]  # old z_(i+1): it is updated after this line
+    z[i] += dt * v
+    return v
+
+
+@jit
 def nb_levant_step(z, f, dt, L, lambdas):
     """One explicit-Euler step of the recursive differentiator, in place, no allocation.
 
@@ -139,14 +153,7 @@ def nb_levant_step(z, f, dt, L, lambdas):
     ref = f  # f for z_0, v_(i-1) for z_i
     for i in range(k + 1):
         p = k + 1 - i  # homogeneity degree of this line: p = k+1 ... 1
-        e = z[i] - ref
-        s = 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
-        mag = _line_power(abs(e), p)
-        v = -lambdas[i] * L ** (1.0 / p) * mag * s
-        if i < k:
-            v += z[i + 1]  # old z_(i+1): it is updated later in this loop
-        z[i] += dt * v
-        ref = v
+        ref = _gain_line(z, i, k, ref, dt, -lambdas[i] * L ** (1.0 / p))
 
 
 @jit
@@ -157,20 +164,6 @@ def nb_levant_line_gains(lambdas, L, out):
     for i in range(k + 1):
         p = k + 1 - i
         out[i] = -lambdas[i] * L ** (1.0 / p)
-
-
-@jit
-def _gain_line(z, i, k, ref, dt, gi):
-    """Line ``i`` of `nb_levant_step_gains` (degree ``p = k + 1 - i``), in place; returns
-    its ``v_i``, the next line's reference."""
-    e = z[i] - ref
-    s = 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
-    mag = _line_power(abs(e), k + 1 - i)
-    v = gi * mag * s
-    if i < k:
-        v += z[i + 1]
-    z[i] += dt * v
-    return v
 
 
 @jit
