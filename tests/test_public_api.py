@@ -63,3 +63,17 @@ def test_scenario_does_not_import_the_engine():
         elif isinstance(node, ast.Import):
             found += [(node.lineno, a.name) for a in node.names if "engine" in a.name]
     assert not found, found
+
+
+def test_import_leaves_the_results_libraries_for_later():
+    """``import hydroftc`` (and the CLI) load neither xarray (with pandas) nor matplotlib:
+    they are needed once results exist, and xarray alone was 40 % of the time to the first
+    step of a warm start (issue 10's 2-s target; docs/performance.md)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, hydroftc, hydroftc.cli; "
+            "print(sorted(m for m in ('xarray', 'pandas', 'matplotlib') if m in sys.modules))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert res.stdout.strip() == "[]", res.stdout

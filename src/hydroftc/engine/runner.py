@@ -21,9 +21,9 @@ import math
 import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import xarray as xr
 
 from .. import _jit
 from .._jit import kernel_compile
@@ -70,6 +70,9 @@ from ..scenario import (
 )
 from . import kernel as K
 from . import signals as S
+
+if TYPE_CHECKING:  # xarray (with pandas) is 40 % of the import: loaded once results exist
+    import xarray as xr
 
 __all__ = ["BATCH_METHODS", "SimulationSetup", "build_setup", "initial_pose", "initial_state",
            "iter_batch", "run_variant", "simulate", "simulate_batch", "to_dataset"]
@@ -458,6 +461,8 @@ def _result(setup: SimulationSetup, buf, row: int, wall: float) -> dict:
 
 
 def to_dataset(setup: SimulationSetup, results: dict) -> xr.Dataset:
+    import xarray as xr
+
     n = setup.model.arm.n
     off, _ = S.offsets(n)
     t = np.arange(setup.n_save) * setup.scenario.time.dt * setup.scenario.time.save_every
