@@ -3,6 +3,7 @@ yardstick: a count does not move with the load of a shared machine, as timings d
 
     .venv/bin/python benchmarks/count_instructions.py [--variant ftc_paper] [--seconds 0.03]
         [--yardstick ../shared/reference/scalar_case1.py] [--annotate run_loop.txt]
+        [--front-end]
 
 Prints, per plant step, the instructions of numba's compiled code, of libm (sin, cos, pow,
 tanh, ...) and of the rest (the Python around the loop: about 250 a step at 0.03 s, less
@@ -17,6 +18,14 @@ under callgrind with instrumentation off until the loop starts (``callgrind_cont
 on`` / ``off`` around it). The counts are of that CPU's code: close to, not equal to, what
 the native AVX-512 build executes. docs/performance.md ("Eighth stop, continued")
 gives the counts and an ablation by stage made with it.
+
+``--front-end`` also simulates the instruction cache and the branch predictor (callgrind's
+``--cache-sim``, ``--branch-sim``: a 32 KiB 8-way L1i as on the Xeons measured) and prints
+L1i misses and mispredicted conditional branches per step. A count ratio is a time ratio
+only when both loops retire instructions at the same rate; the kernel's step is about
+25 KB of straight-line code, most of it run once a step (no loop the CPU's decoded-uop
+cache could hold), while the yardstick's libm loops are small: docs/performance.md,
+"Thirteenth stop", measures the difference with this option and ``--annotate``.
 
 ``--annotate FILE`` also writes the kernel's ``run_loop`` disassembled (``objdump``), each
 instruction with the times it ran per step, and prints the instructions that ran most by
@@ -43,6 +52,9 @@ from pathlib import Path
 from yardstick import DEFAULT_PATH, load_yardstick
 
 TOOLS = ("valgrind", "callgrind_control", "callgrind_annotate")
+# callgrind's events with --front-end: instructions, L1i misses, mispredicted conditional
+# branches
+FRONT_END_EVENTS = ("Ir", "I1mr", "Bcm")
 _CPU = ("import llvmlite.binding as b, json; "
         "print(json.dumps([b.get_host_cpu_name(), b.get_host_cpu_features().flatten()]))")
 
@@ -138,6 +150,7 @@ def annotate(cg: Path, objdir: Path, steps: int, out: Path) -> None:
                           f"--stop-address={off + size}", str(objdir / "run_loop.o")],
                          check=True, capture_output=True, text=True).stdout
     by_op: dict[str, float] = {}
+    rows = []
     with out.open("w") as f:
         f.write("# instructions per step, offset, instruction (relocations: libm calls)\n")
         for ln in asm.splitlines():
@@ -147,10 +160,15 @@ def annotate(cg: Path, objdir: Path, steps: int, out: Path) -> None:
             c = costs.get(base - off + int(m.group(1), 16), 0) / steps
             if not m.group(2).startswith("R_X86"):
                 by_op[m.group(2)] = by_op.get(m.group(2), 0.0) + c
+                rows.append((int(m.group(1), 16), c))
             f.write(f"{c:8.2f} {m.group(1):>6}: {m.group(2)}{m.group(3)}\n")
     total = sum(by_op.values())
     top = sorted(by_op.items(), key=lambda kv: -kv[1])[:12]
-    print(f"run_loop: {total:.0f} instructions a step, annotated in {out}; most run: "
+    # bytes of code decoded a step: each instruction's length times the times it ran
+    ends = [a for a, _ in rows[1:]] + [off + size]
+    code_bytes = sum(c * (end - a) for (a, c), end in zip(rows, ends, strict=True))
+    print(f"run_loop: {total:.0f} instructions ({code_bytes:.0f} bytes of code) a step, "
+          f"annotated in {out}; most run: "
           + ", ".join(f"{op} {c:.0f}" for op, c in top))
 
 
@@ -180,17 +198,25 @@ def count(target: str, env: dict, args) -> dict[str, float]:
         cg = Path(tmp) / "callgrind.out"
         listing = args.annotate if target == "kernel" else None
         extra = ["--objdir", tmp] if listing else []
+        sim = "yes" if args.front_end else "no"
         res = subprocess.run(["valgrind", "--tool=callgrind", "--instr-atstart=no",
-                              "--cache-sim=no", f"--dump-instr={'yes' if listing else 'no'}",
+                              f"--cache-sim={sim}", f"--branch-sim={sim}",
+                              f"--dump-instr={'yes' if listing else 'no'}",
                               f"--callgrind-out-file={cg}", *child, *extra,
                               "--seconds", str(args.seconds), "--counted"],
                              env=env, check=True, capture_output=True, text=True)
         steps = json.loads(res.stdout.strip().splitlines()[-1])["steps"]
-        annotated = subprocess.run(["callgrind_annotate", "--threshold=100", str(cg)],
-                                   check=True, capture_output=True, text=True).stdout
+        out = {}
+        for event in FRONT_END_EVENTS if args.front_end else ("Ir",):
+            annotated = subprocess.run(
+                ["callgrind_annotate", "--threshold=100", f"--show={event}",
+                 f"--sort={event}", str(cg)],
+                check=True, capture_output=True, text=True).stdout
+            split = _split(annotated)
+            out[event] = {k: v / steps for k, v in split.items()}
         if listing:
             annotate(cg, Path(tmp), steps, listing)
-    return {k: v / steps for k, v in _split(annotated).items()}
+    return out
 
 
 def main(argv=None) -> None:
@@ -198,6 +224,8 @@ def main(argv=None) -> None:
     ap.add_argument("--variant", default="ftc_paper")
     ap.add_argument("--seconds", type=float, default=0.03, help="simulated time counted")
     ap.add_argument("--yardstick", type=Path, default=DEFAULT_PATH)
+    ap.add_argument("--front-end", action="store_true",
+                    help="also simulate the L1i cache and the branch predictor")
     ap.add_argument("--annotate", type=Path, metavar="FILE",
                     help="write run_loop's disassembly with instructions per step")
     ap.add_argument("--child", choices=("kernel", "yardstick"), help=argparse.SUPPRESS)
@@ -225,12 +253,17 @@ def main(argv=None) -> None:
     rows = {"kernel": count("kernel", env, args)}
     if args.yardstick.exists():
         rows["yardstick"] = count("yardstick", env, args)
-    for name, c in rows.items():
+    for name, events in rows.items():
+        c = events["Ir"]
         total = c["compiled"] + c["libm"]
         print(f"{name:>9}: compiled {c['compiled']:7.0f}  libm {c['libm']:6.0f}  "
               f"= {total:7.0f}   (rest {c['rest']:.0f})")
+        if args.front_end:
+            i1, bcm = events["I1mr"], events["Bcm"]
+            print(f"{'':>9}  L1i misses {i1['compiled'] + i1['libm']:.1f}, mispredicted "
+                  f"branches {bcm['compiled'] + bcm['libm']:.1f} a step (compiled + libm)")
     if len(rows) == 2:
-        k, y = rows["kernel"], rows["yardstick"]
+        k, y = rows["kernel"]["Ir"], rows["yardstick"]["Ir"]
         print(f"ratio kernel / yardstick (compiled + libm): "
               f"{(k['compiled'] + k['libm']) / (y['compiled'] + y['libm']):.2f}")
 
