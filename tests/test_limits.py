@@ -10,6 +10,7 @@ from typer.testing import CliRunner
 from hydroftc.analysis.limits import (
     PathSamples,
     Uncertainty,
+    _noisy_bound,
     scenario_limit,
     sensitivities,
     slow_fault_limit,
@@ -160,6 +161,42 @@ def test_pendulum_sinusoidal_path_least_squares_average():
     # ten times the noise: ten times the noise term on the whole path (no parameter part)
     ten = slow_fault_limit(pendulum(), path, **{**kw, "torque_noise_Nm": 1.0})
     assert ten["limit_noisy"][0] == pytest.approx(10 * whole, rel=1e-3)
+
+
+
+def _noisy_instances(seed: int = 7):
+    """(p, s, Q, k2, closed-form maximum) of ``p v + s sqrt(k2 - v Q v)`` with the box
+    inactive: the maximum is ``kappa sqrt(p Q^-1 p + s^2)`` at ``v* = kappa Q^-1 p /
+    sqrt(p Q^-1 p + s^2)``, kappa chosen so that ``|v*|_inf = 0.9``. Q's eigenvalues span
+    eight decades, as the whitened residual maps of the noisy limit do."""
+    rng = np.random.default_rng(seed)
+    for k in (1, 2, 3, 5):
+        for _ in range(15):
+            U = np.linalg.qr(rng.normal(size=(k, k)))[0]
+            Q = U @ np.diag(10.0 ** rng.uniform(-4.0, 4.0, k)) @ U.T
+            p = rng.normal(size=k)
+            s = 10.0 ** rng.uniform(-3.0, 1.0)
+            Qi_p = np.linalg.solve(Q, p)
+            m = np.sqrt(p @ Qi_p + s * s)
+            kappa = 0.9 / np.max(np.abs(Qi_p / m))
+            yield p, s, Q, kappa**2, kappa * m
+
+
+def test_noisy_bound_is_the_maximum_of_its_concave_program():
+    """The noisy limit of a joint is a maximum over the parameter errors the data cannot
+    rule out: `_noisy_bound` reaches it to 1e-6 where it is known in closed form. SLSQP on
+    the root with finite differences, the method before, stalled near the ellipsoid:
+    `hydroftc analyze case1 --com-uncertainty 0.01 --pressure-noise 2e4` gave 0.0042 deg
+    for joint2, where 0.52 deg is reached."""
+    for p, s, Q, k2, closed in _noisy_instances():
+        k = p.size
+        got = _noisy_bound(p, s, Q, k2, (np.zeros(k), np.sign(p) * 0.5))
+        assert got == pytest.approx(closed, rel=1e-6), (k, got, closed)
+    # the box active (k = 1): the unconstrained v* = 9.9995 is cut at v = 1
+    got = _noisy_bound(np.array([1.0]), 0.1, np.array([[0.01]]), 1.0, (np.zeros(1),))
+    assert got == pytest.approx(1.0 + 0.1 * np.sqrt(0.99), rel=1e-9)
+    # no start inside the ellipsoid: nothing is feasible, -inf
+    assert _noisy_bound(np.ones(1), 0.1, np.eye(1), 0.25, (np.ones(1),)) == -np.inf
 
 
 def test_limit_never_exceeds_the_nominal_bias():

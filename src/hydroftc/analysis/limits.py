@@ -281,7 +281,7 @@ def _window_limit(Sf: np.ndarray, St: np.ndarray, h: np.ndarray, w: np.ndarray,
                   rtol: float, kappa: float | None = None):
     """(limit, nominal bias, observable, noisy limit or None), each (n,), rad, for stacked
     rows (module docstring); ``kappa``: the distinguishability radius in whitened units."""
-    from scipy.optimize import linprog, minimize
+    from scipy.optimize import linprog
 
     n = Sf.shape[1]
     sw = np.sqrt(w)[:, None]
@@ -336,26 +336,47 @@ def _window_limit(Sf: np.ndarray, St: np.ndarray, h: np.ndarray, w: np.ndarray,
         for j in range(n):
             if not observable[j]:
                 continue
-
-            def obj(v, j=j):
-                r2 = float(v @ RtR @ v)
-                return -(P[j] @ v + sig[j] * np.sqrt(max(k2 - r2, 0.0)))
-
-            cons = [{"type": "ineq", "fun": lambda v: k2 - float(v @ RtR @ v),
-                     "jac": lambda v: -2.0 * (RtR @ v)}]
-            best = -obj(vstar[j])
-            for v0 in (vstar[j], np.sign(P[j]) * 0.5, np.zeros(k)):
-                if float(v0 @ RtR @ v0) > k2:
-                    continue
-                res = minimize(obj, v0, method="SLSQP", bounds=[(-1.0, 1.0)] * k,
-                               constraints=cons, options={"maxiter": 200, "ftol": 1e-12})
-                v = np.clip(res.x, -1.0, 1.0)
-                if float(v @ RtR @ v) <= k2 * (1 + 1e-9):
-                    best = max(best, -obj(v))
-            noisy[j] = best
+            noisy[j] = _noisy_bound(P[j], sig[j], RtR, k2,
+                                    (vstar[j], np.sign(P[j]) * 0.5, np.zeros(k)))
     for a in (lim, bias) + (() if noisy is None else (noisy,)):
         a[~observable] = np.inf
     return lim, bias, observable, noisy
+
+
+def _noisy_bound(p: np.ndarray, s: float, Q: np.ndarray, k2: float, starts) -> float:
+    """``max p v + s sqrt(k2 - v Q v)`` over ``|v|_inf <= 1``, ``v Q v <= k2`` (Q = R^T R):
+    the noisy limit of one joint (module docstring), from the best of SLSQP runs at `starts`.
+
+    The function is concave, but the root's slope is infinite on the ellipsoid, where
+    SLSQP's finite differences stalled: 0.0042 deg for case 1's joint2 with COM errors of
+    1 cm and 2e4 Pa of pressure noise, where 0.52 deg is reached
+    (`tests/test_limits.py`). So it is solved as the equivalent cone program in
+    ``x = (v, t)``: ``max p v + s t`` subject to ``t^2 + v Q v <= k2``, ``|v| <= 1``,
+    ``t >= 0``, with a linear objective and a smooth constraint (analytic gradients)."""
+    from scipy.optimize import minimize
+
+    k = p.size
+
+    def value(v):
+        return float(p @ v + s * np.sqrt(max(k2 - float(v @ Q @ v), 0.0)))
+
+    c = -np.append(p, s)
+    cons = [{"type": "ineq", "fun": lambda x: k2 - x[-1] ** 2 - float(x[:-1] @ Q @ x[:-1]),
+             "jac": lambda x: -2.0 * np.append(Q @ x[:-1], x[-1])}]
+    best = -np.inf
+    for v0 in starts:
+        r2 = float(v0 @ Q @ v0)
+        if r2 > k2:
+            continue
+        best = max(best, value(v0))
+        res = minimize(lambda x: float(c @ x), np.append(v0, np.sqrt(k2 - r2)),
+                       jac=lambda x: c, method="SLSQP",
+                       bounds=[(-1.0, 1.0)] * k + [(0.0, None)], constraints=cons,
+                       options={"maxiter": 200, "ftol": 1e-12})
+        v = np.clip(res.x[:-1], -1.0, 1.0)
+        if float(v @ Q @ v) <= k2 * (1 + 1e-9):
+            best = max(best, value(v))
+    return best
 
 
 def slow_fault_limit(arm: SerialArm, path: PathSamples, *,
