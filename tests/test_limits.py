@@ -163,7 +163,6 @@ def test_pendulum_sinusoidal_path_least_squares_average():
     assert ten["limit_noisy"][0] == pytest.approx(10 * whole, rel=1e-3)
 
 
-
 def _noisy_instances(seed: int = 7):
     """(p, s, Q, k2, closed-form maximum) of ``p v + s sqrt(k2 - v Q v)`` with the box
     inactive: the maximum is ``kappa sqrt(p Q^-1 p + s^2)`` at ``v* = kappa Q^-1 p /
