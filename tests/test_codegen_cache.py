@@ -299,3 +299,29 @@ def test_two_processes_starting_one_kernel_compile_it_once(tmp_path):
     outs = sorted(p.communicate(timeout=600)[0].strip() for p in procs)
     assert all(p.returncode == 0 for p in procs)
     assert outs == ["compiled", "loaded"]
+
+
+def test_numba_caches_a_jit_function_under_the_package_hash(tmp_path):
+    """numba checks a cached function against its own file only, not the files of the
+    callees it links in; hydroftc's decorators add the package's hash to the stamp of the
+    index file, so an edit anywhere in hydroftc discards the cache (`hydroftc._jit`), and
+    an unchanged package hits it in the next process."""
+    import pickle
+    import subprocess
+
+    from hydroftc._jit import package_hash
+
+    (tmp_path / "stamped_mod.py").write_text(
+        "from hydroftc._jit import jit\n\n\n@jit\ndef f(x):\n    return x + 1.0\n")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "nb"),
+               PYTHONPATH=os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")]))
+    code = ("import stamped_mod as m; m.f(1.0); "
+            "print(sum(m.f.stats.cache_hits.values()), sum(m.f.stats.cache_misses.values()))")
+    runs = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                           text=True, check=True).stdout.split() for _ in range(2)]
+    assert runs == [["0", "1"], ["1", "0"]]  # compiled, then loaded
+    (index,) = (tmp_path / "nb").rglob("*.nbi")
+    with index.open("rb") as fh:
+        pickle.load(fh)  # numba's version
+        stamp, _ = pickle.loads(fh.read())
+    assert stamp[1] == package_hash()

@@ -57,21 +57,59 @@ is in effect and that no reference is lost.
 only when called, so a single run never pays for it.
 """
 
+import functools
+import hashlib
 import os
 import threading
 from contextlib import contextmanager
+from pathlib import Path
 
 import llvmlite.binding as llvm
 import numba as nb
 from numba.core import config
 from numba.core.registry import CPUDispatcher
 
-jit = nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-jit_alloc = nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=True)
-jit_inline = nb.njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
-jit_loop = nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-jit_plugin = nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=True)
-jit_parallel = nb.njit(cache=True, nogil=True, error_model="numpy", parallel=True, _nrt=True)
+
+@functools.cache
+def package_hash() -> str:
+    """Hash of every source file of the hydroftc package, once per process (reading the
+    ~50 files takes about 10 ms)."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def _package_stamped(dispatcher):
+    """The dispatcher with its disk cache keyed by `package_hash` as well.
+
+    numba checks a cached function against its own file only (time and size), not the
+    files of the functions it calls, whose compiled code it links in. So after an edit of
+    `hydroftc._trig`, say, a cached function of `engine.physics` would still run the old
+    `tanh_tab`. The index file stores the stamp and is discarded when it differs
+    (``numba.core.caching.IndexDataCacheFile``). Any edit of the package now recompiles
+    what runs next, as the generated kernels' names already did (`engine.codegen`).
+    ``tests/test_codegen_cache.py`` checks the attribute this relies on."""
+    cache_file = getattr(getattr(dispatcher, "_cache", None), "_cache_file", None)
+    if cache_file is not None:  # None: NUMBA_DISABLE_JIT, or no cache
+        cache_file._source_stamp = (cache_file._source_stamp, package_hash())
+    return dispatcher
+
+
+def _stamping(decorator):
+    return lambda fn: _package_stamped(decorator(fn))
+
+
+jit = _stamping(nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=False))
+jit_alloc = _stamping(nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=True))
+jit_inline = _stamping(nb.njit(cache=True, nogil=True, error_model="numpy", inline="always",
+                               _nrt=False))
+jit_loop = _stamping(nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=False))
+jit_plugin = _stamping(nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=True))
+jit_parallel = _stamping(nb.njit(cache=True, nogil=True, error_model="numpy", parallel=True,
+                                 _nrt=True))
 
 
 class StageDispatcher(CPUDispatcher):
@@ -93,7 +131,7 @@ def jit_stage(fn):
         return fn
     disp = StageDispatcher(py_func=fn, locals={}, targetoptions=dict(_STAGE_OPTIONS))
     disp.enable_caching()
-    return disp
+    return _package_stamped(disp)
 
 
 KERNEL_BUILDS = ("run", "compile")

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._jit import DEFAULT_INLINE_THRESHOLD, INLINE_THRESHOLD, KERNEL_BUILD
+from .._jit import DEFAULT_INLINE_THRESHOLD, INLINE_THRESHOLD, KERNEL_BUILD, package_hash
 from . import physics
 from .cache import auto_prune, cache_dir, touch
 from .layout import P_N, P_NLINK, W_SIZE, WORK_BLOCKS, structure_entries, structure_key
@@ -529,18 +529,11 @@ KERNEL_PHYSICS_BEGIN = "# ---- generic physics (a generated kernel replaces this
 KERNEL_PHYSICS_END = "# ---- end of generic physics ----"
 
 
-@functools.cache
 def _package_hash() -> str:
-    """Hash of every source file of the hydroftc package. numba's cache checks only the
-    file of the cached function, not the functions it calls; a generated kernel links the
-    estimators, controllers and faults code, so its name changes with any of them. Once per
-    process (reading the ~50 files took 10 ms of every run's set-up)."""
-    root = Path(physics.__file__).resolve().parent.parent
-    h = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
-        h.update(str(path.relative_to(root)).encode())
-        h.update(path.read_bytes())
-    return h.hexdigest()
+    """`hydroftc._jit.package_hash`: numba's cache checks only the file of the cached
+    function, not the functions it calls; a generated kernel links the estimators,
+    controllers and faults code, so its name changes with any of them."""
+    return package_hash()
 
 
 KERNEL_ESTIMATE_BEGIN = "            # ---- estimator dispatch (a generated kernel replaces this block"
