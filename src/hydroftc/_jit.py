@@ -85,7 +85,7 @@ def package_hash() -> str:
 def _package_stamped(dispatcher):
     """The dispatcher with its disk cache keyed by `package_hash` as well.
 
-    numba checks a cached function against its own file only (time and size), not the
+    numba checks a cached function against the stamp of its own file only, not the
     files of the functions it calls, whose compiled code it links in. So after an edit of
     `hydroftc._trig`, say, a cached function of `engine.physics` would still run the old
     `tanh_tab`. The index file stores the stamp and is discarded when it differs

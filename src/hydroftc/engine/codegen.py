@@ -529,13 +529,6 @@ KERNEL_PHYSICS_BEGIN = "# ---- generic physics (a generated kernel replaces this
 KERNEL_PHYSICS_END = "# ---- end of generic physics ----"
 
 
-def _package_hash() -> str:
-    """`hydroftc._jit.package_hash`: numba's cache checks only the file of the cached
-    function, not the functions it calls; a generated kernel links the estimators,
-    controllers and faults code, so its name changes with any of them."""
-    return package_hash()
-
-
 KERNEL_ESTIMATE_BEGIN = "            # ---- estimator dispatch (a generated kernel replaces this block"
 KERNEL_ESTIMATE_END = "            # ---- end of estimator dispatch ----"
 KERNEL_OUTER_BEGIN = "            # ---- outer loop (task mode; a kernel for joint mode drops"
@@ -655,7 +648,7 @@ def kernel_module(p: np.ndarray, p_m: np.ndarray | None = None, estimators=None,
     # the generic kernel serves every arm structure: one module per set, with the outer loop
     if est == kernel.ESTIMATOR_SET and KERNEL_BUILD == "run":
         return kernel
-    key = hashlib.sha256((_package_hash() + _estimators_hash(est) + "generic"
+    key = hashlib.sha256((package_hash() + _estimators_hash(est) + "generic"
                           + _build_salt()).encode()).hexdigest()[:20]
     return _load_module(f"hydroftc_kernel_{key}", lambda: kernel_source(None, est), None)
 
@@ -721,6 +714,7 @@ def generated_kernel(p: np.ndarray, p_m: np.ndarray | None = None,
     salt += _build_salt()
     if not outer_loop:
         salt += "joint"
-    key = hashlib.sha256((repr(structure_key(p)) + _physics_hash() + _package_hash()
+    # the package's hash: the kernel links the estimators', controllers' and faults' code
+    key = hashlib.sha256((repr(structure_key(p)) + _physics_hash() + package_hash()
                           + "kernel" + salt).encode()).hexdigest()[:20]
     return _load_module(f"hydroftc_kernel_{key}", lambda: kernel_source(p, est, outer_loop), p)
