@@ -34,6 +34,37 @@ def test_fault_free_free_motion_tracking(fault_free_case1):
         assert float(np.abs(ds.u.sel(variant=v)).max()) < 1.0  # below the 1 V saturation
 
 
+def _scale_add(a, b):  # a loop that LLVM's loop vectorizer takes (numba's default)
+    for i in range(a.shape[0]):
+        a[i] += 2.0 * b[i]
+
+
+def test_compiled_code_has_no_vectorized_loops(fault_free_case1):
+    """hydroftc compiles with LLVM's loop vectorizer off (`hydroftc._jit`, "No loop
+    vectorizer"): the case-1 kernel's loop has no vector loop (the vectorizer names its
+    blocks ``vector.body``), nor has a hydroftc ``jit`` function of a loop that numba's
+    default vectorizes; a plain numba function compiled after them still is vectorized,
+    so the switch is restored for the user's own code."""
+    import numba as nb
+    from numba.core import config
+
+    from hydroftc._jit import jit
+    from hydroftc.engine.runner import build_setup
+
+    setup = build_setup(load_scenario("case1"), t_end=1e-3)  # the fixture's kernel
+    kernel_ir = "".join(setup.loop.inspect_llvm().values())
+    assert "run_loop" in kernel_ir and "vector.body" not in kernel_ir
+    before = config.LOOP_VECTORIZE
+    ours, plain = jit(_scale_add), nb.njit(_scale_add)
+    a, b = np.zeros(64), np.arange(64.0)
+    ours(a, b)
+    plain(a, b)
+    np.testing.assert_array_equal(a, 4.0 * b)
+    assert config.LOOP_VECTORIZE == before
+    assert "vector.body" not in "".join(ours.inspect_llvm().values())
+    assert "vector.body" in "".join(plain.inspect_llvm().values())
+
+
 _PURE_PYTHON_RUN = textwrap.dedent("""
     import sys, types
     import numpy as np

@@ -52,6 +52,21 @@ is the trampoline through which the loop calls a plug-in estimator's step
 (numba's own tests and maintainers use it); `tests/test_kernel_memory.py` checks that it
 is in effect and that no reference is lost.
 
+**No loop vectorizer.** Every decorator here compiles through `Dispatcher`, which turns
+LLVM's loop vectorizer off for the compile (`scalar_loops`; numba's default is on, and
+numba's cache does not key by it, hence per function, not per process: a user's own numba
+code keeps it). The kernel's loops run over the joints (n = 2 to 6) or the fault rows,
+shorter than one vector of doubles: a vectorized copy of such a loop never runs, and its
+trip-count and overlap checks, its vector body and its remainder loop are code that the
+step must branch around. Measured on case 1 (`ftc_paper`, docs/performance.md,
+"Fourteenth stop"): per step, 4539 -> 4435 instructions, 25 095 -> 24 676 bytes of code
+decoded, 101.9 -> 54.0 L1i misses and 6.2 -> 5.1 mispredicted branches (callgrind); 11
+alternated rounds of 3-s runs, min of 5 each: 0.93-1.69 against 1.06-1.73 us, faster in
+10 of them with the vectorizer off for the whole process, and against the previous code
+five of six (in the quiet ones 1.08 / 1.21 -> 0.95 / 0.94 us). Results are bit-identical:
+without fast-math the vectorizer may not reorder a floating-point sum, so it only ever
+copied loops.
+
 ``jit_parallel`` (``parallel=True``) is for the batched entry point only
 (`hydroftc.engine.kernel.run_batch`: ``prange`` over independent runs); it is compiled
 only when called, so a single run never pays for it.
@@ -65,8 +80,8 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import llvmlite.binding as llvm
-import numba as nb
 from numba.core import config
+from numba.core.compiler_lock import global_compiler_lock
 from numba.core.registry import CPUDispatcher
 
 
@@ -98,21 +113,30 @@ def _package_stamped(dispatcher):
     return dispatcher
 
 
-def _stamping(decorator):
-    return lambda fn: _package_stamped(decorator(fn))
+@contextmanager
+def scalar_loops():
+    """Compile in here with LLVM's loop vectorizer off (numba's ``config.LOOP_VECTORIZE``,
+    read when each pass pipeline is built); nested uses and threads are safe (numba's
+    re-entrant compiler lock is held, as every numba compile holds it). Module docstring,
+    "No loop vectorizer"."""
+    with global_compiler_lock:
+        old = config.LOOP_VECTORIZE
+        config.LOOP_VECTORIZE = 0
+        try:
+            yield
+        finally:
+            config.LOOP_VECTORIZE = old
 
 
-jit = _stamping(nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=False))
-jit_alloc = _stamping(nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=True))
-jit_inline = _stamping(nb.njit(cache=True, nogil=True, error_model="numpy", inline="always",
-                               _nrt=False))
-jit_loop = _stamping(nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=False))
-jit_plugin = _stamping(nb.njit(cache=True, nogil=True, error_model="numpy", _nrt=True))
-jit_parallel = _stamping(nb.njit(cache=True, nogil=True, error_model="numpy", parallel=True,
-                                 _nrt=True))
+class Dispatcher(CPUDispatcher):
+    """numba's CPU dispatcher, compiling every signature under `scalar_loops`."""
+
+    def compile(self, sig):
+        with scalar_loops():
+            return super().compile(sig)
 
 
-class StageDispatcher(CPUDispatcher):
+class StageDispatcher(Dispatcher):
     """A dispatcher without a CPython wrapper (``jit_stage``): compiled callers only."""
 
     def __call__(self, *args, **kwargs):
@@ -120,19 +144,34 @@ class StageDispatcher(CPUDispatcher):
                         "compiled stage: only compiled code can call it")
 
 
-_STAGE_OPTIONS = {"nopython": True, "nogil": True, "error_model": "numpy",
-                  "no_cpython_wrapper": True, "no_cfunc_wrapper": True, "_nrt": False}
+def decorator(dispatcher=Dispatcher, **options):
+    """What ``numba.njit(cache=True, nogil=True, error_model="numpy", **options)`` does
+    (``numba.core.decorators._jit``), with `dispatcher` for numba's CPU dispatcher and the
+    disk cache keyed by `package_hash`; with ``NUMBA_DISABLE_JIT`` the plain Python
+    function, as numba's own decorators return. The generated physics modules
+    (`hydroftc.engine.codegen`) take their ``jit`` from here too."""
+    targetoptions = {"nopython": True, "boundscheck": None, "nogil": True,
+                     "error_model": "numpy", **options}
+
+    def decorate(fn):
+        if config.DISABLE_JIT:
+            return fn
+        disp = dispatcher(py_func=fn, locals={}, targetoptions=dict(targetoptions))
+        disp.enable_caching()
+        return _package_stamped(disp)
+
+    return decorate
 
 
-def jit_stage(fn):
-    """``jit`` without the CPython wrapper (module docstring); with ``NUMBA_DISABLE_JIT``
-    the plain Python function, as numba's own decorators do."""
-    if config.DISABLE_JIT:
-        return fn
-    disp = StageDispatcher(py_func=fn, locals={}, targetoptions=dict(_STAGE_OPTIONS))
-    disp.enable_caching()
-    return _package_stamped(disp)
-
+jit = decorator(_nrt=False)
+jit_alloc = decorator(_nrt=True)
+jit_inline = decorator(inline="always", _nrt=False)
+jit_loop = decorator(_nrt=False)
+jit_plugin = decorator(_nrt=True)
+jit_parallel = decorator(parallel=True, _nrt=True)
+# ``jit`` without the CPython wrapper (module docstring)
+jit_stage = decorator(StageDispatcher, no_cpython_wrapper=True, no_cfunc_wrapper=True,
+                       _nrt=False)
 
 KERNEL_BUILDS = ("run", "compile")
 KERNEL_BUILD = os.environ.get("HYDROFTC_KERNEL_BUILD", "run")

@@ -446,7 +446,7 @@ def generate_source(p: np.ndarray, *, fastmath: bool = False) -> str:
         f"(hydroftc.engine.layout.structure_entries); physics {_physics_hash()[:16]}",
         "# Checked against hydroftc.engine.physics by tests/test_engine.py.",
         "import numpy as np",
-        "from numba import njit",
+        "from hydroftc._jit import decorator",
         "from hydroftc.engine.layout import (P_HYD, P_N, P_NLINK, W_K1, W_K2, W_K3, W_K4,",
         "                                    W_TRIG, W_TRIG0, W_XS)",
         "from hydroftc.model.hydraulics import H_PMAX, H_PMIN, N_H",
@@ -457,7 +457,7 @@ def generate_source(p: np.ndarray, *, fastmath: bool = False) -> str:
         "",
         f"STRUCTURE = {structure_key(p)!r}",
         "",
-        "jit = njit(cache=True, nogil=True, error_model=\"numpy\", _nrt=False"
+        "jit = decorator(_nrt=False"
         + (', fastmath={"contract", "arcp"})' if fastmath else ")"),
         "",
     ]
