@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -39,6 +40,14 @@ def _scale_add(a, b):  # a loop that LLVM's loop vectorizer takes (numba's defau
         a[i] += 2.0 * b[i]
 
 
+def _optimized_ir(dispatcher):
+    """The optimized LLVM IR of every compiled signature of `dispatcher`, also for code
+    loaded from numba's disk cache, whose ``inspect_llvm`` returns an empty module: the
+    module numba keeps to link into callers (numba 0.68 internals)."""
+    return "".join(str(cres.library._get_module_for_linking())
+                   for cres in dispatcher.overloads.values())
+
+
 def test_compiled_code_has_no_vectorized_loops(fault_free_case1):
     """hydroftc compiles with LLVM's loop vectorizer off (`hydroftc._jit`, "No loop
     vectorizer"): the case-1 kernel's loop has no vector loop (the vectorizer names its
@@ -52,8 +61,9 @@ def test_compiled_code_has_no_vectorized_loops(fault_free_case1):
     from hydroftc.engine.runner import build_setup
 
     setup = build_setup(load_scenario("case1"), t_end=1e-3)  # the fixture's kernel
-    kernel_ir = "".join(setup.loop.inspect_llvm().values())
-    assert "run_loop" in kernel_ir and "vector.body" not in kernel_ir
+    kernel_ir = _optimized_ir(setup.loop)
+    assert re.search(r"^define .*run_loop", kernel_ir, re.M)  # the loop's code itself
+    assert "vector.body" not in kernel_ir
     before = config.LOOP_VECTORIZE
     ours, plain = jit(_scale_add), nb.njit(_scale_add)
     a, b = np.zeros(64), np.arange(64.0)
@@ -61,8 +71,9 @@ def test_compiled_code_has_no_vectorized_loops(fault_free_case1):
     plain(a, b)
     np.testing.assert_array_equal(a, 4.0 * b)
     assert config.LOOP_VECTORIZE == before
-    assert "vector.body" not in "".join(ours.inspect_llvm().values())
-    assert "vector.body" in "".join(plain.inspect_llvm().values())
+    assert re.search(r"^define .*_scale_add", _optimized_ir(ours), re.M)
+    assert "vector.body" not in _optimized_ir(ours)
+    assert "vector.body" in _optimized_ir(plain)
 
 
 _PURE_PYTHON_RUN = textwrap.dedent("""
