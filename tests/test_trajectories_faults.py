@@ -7,10 +7,12 @@ from hydroftc.control.trajectories import (
     constant,
     cubic_point_to_point,
     evaluate,
+    nb_eval,
     piecewise_constant,
     quintic_point_to_point,
     ramp,
     sinusoid,
+    stack_channels,
 )
 from hydroftc.faults import fault_row, nb_fault_values
 
@@ -43,6 +45,19 @@ def test_trajectory_derivatives_match_finite_differences(name):
     scale = max(1.0, np.max(np.abs(v[:, 1])), np.max(np.abs(v[:, 2])))
     np.testing.assert_allclose(v[:, 1], d1, rtol=1e-6, atol=1e-6 * scale)
     np.testing.assert_allclose(v[:, 2], d2, rtol=1e-4, atol=1e-4 * scale)
+
+
+@pytest.mark.parametrize("name", list(BUILDERS))
+def test_evaluate_is_nb_eval_at_each_time(name):
+    """`evaluate` (one compiled call over the times) gives, to the last bit, what the
+    kernel's `nb_eval` gives at each time alone, segment boundaries and times before the
+    first segment included."""
+    ch, breaks = BUILDERS[name]
+    ts = np.concatenate([[-0.5, 0.0], np.linspace(0.0, 3.0, 37), breaks])
+    table, counts = stack_channels([ch])
+    one_by_one = np.array([nb_eval(table, counts, 0, float(t)) for t in ts])
+    np.testing.assert_array_equal(evaluate(ch, ts), one_by_one)
+    np.testing.assert_array_equal(evaluate(ch, 1.3)[0], nb_eval(table, counts, 0, 1.3))
 
 
 def test_sinusoid_is_eq39():

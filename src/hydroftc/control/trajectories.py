@@ -27,6 +27,7 @@ __all__ = [
     "cubic_point_to_point",
     "evaluate",
     "nb_eval",
+    "nb_eval_times",
     "piecewise_constant",
     "quintic_point_to_point",
     "ramp",
@@ -131,11 +132,23 @@ def nb_eval(table, counts, ch, t):
     return v, d1, d2
 
 
+@jit
+def nb_eval_times(table, counts, ch, ts, out):
+    """`nb_eval` of channel `ch` at each time of ``ts``: row i of ``out`` (len(ts), 3) gets
+    the value and the two derivatives at ``ts[i]``."""
+    for i in range(ts.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = nb_eval(table, counts, ch, ts[i])
+
+
 def evaluate(channel: Channel, t) -> np.ndarray:
-    """Python helper: (len(t), 3) array of value, first and second derivative."""
+    """Python helper: (len(t), 3) array of value, first and second derivative. One compiled
+    call for all the times (a call of `nb_eval` per time cost about 85 us of dispatch each:
+    the scenario check's 2001-point grid per channel was 0.35 s of a warm start)."""
     table, counts = stack_channels([channel])
-    ts = np.atleast_1d(np.asarray(t, dtype=float))
-    return np.array([nb_eval(table, counts, 0, float(ti)) for ti in ts])
+    ts = np.ascontiguousarray(np.atleast_1d(np.asarray(t, dtype=float)))
+    out = np.empty((ts.shape[0], 3))
+    nb_eval_times(table, counts, 0, ts, out)
+    return out
 
 
 def reference_channels(tr) -> list[np.ndarray]:
