@@ -76,6 +76,47 @@ def test_compiled_code_has_no_vectorized_loops(fault_free_case1):
     assert "vector.body" in _optimized_ir(plain)
 
 
+def _entry(a, k):
+    return a[k]
+
+
+def _caller_of(callee):
+    """A plain numba function that calls ``callee`` with the constants 1 and 2."""
+    import numba as nb
+
+    @nb.njit
+    def caller(a):
+        return callee(a, 1) + callee(a, 2)
+
+    return caller
+
+
+def _entry_too(a, k):
+    return a[k]
+
+
+def test_constant_arguments_compile_one_signature_in_the_compile_build(monkeypatch):
+    """In the "compile" build a hydroftc function called from compiled code with two
+    different constants compiles once, for ``int64`` (`hydroftc._jit`, "One signature per
+    call type"); in the "run" build, as with numba's own dispatcher, once per constant
+    (``Literal[int](1)``, ``Literal[int](2)``)."""
+    import numba as nb
+
+    from hydroftc import _jit
+
+    a = np.arange(4.0)
+    monkeypatch.setattr(_jit, "KERNEL_BUILD", "compile")
+    ours = _jit.jit(_entry)
+    assert _caller_of(ours)(a) == 3.0
+    assert ours.signatures == [(nb.float64[::1], nb.int64)]
+    monkeypatch.setattr(_jit, "KERNEL_BUILD", "run")
+    ours_run, plain = _jit.jit(_entry_too), nb.njit(_entry)
+    assert _caller_of(ours_run)(a) == 3.0 == _caller_of(plain)(a)
+    for disp in (ours_run, plain):
+        assert sorted(str(s[1]) for s in disp.signatures) == ["Literal[int](1)",
+                                                               "Literal[int](2)"]
+
+
 _PURE_PYTHON_RUN = textwrap.dedent("""
     import sys, types
     import numpy as np

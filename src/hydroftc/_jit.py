@@ -67,6 +67,17 @@ five of six (in the quiet ones 1.08 / 1.21 -> 0.95 / 0.94 us). Results are bit-i
 without fast-math the vectorizer may not reorder a floating-point sum, so it only ever
 copied loops.
 
+**One signature per call type** (the "compile" build). numba types a constant argument of a
+call from compiled code as a literal (``Literal[int](3)``) and compiles the callee once per
+value: `engine.kernel._hyd` six times (one per actuator-table column),
+`faults.nb_reading_fault` three times (one per sensor), `estimation.levant._gain_line` four
+times, about 1 s of a cold case-1 compile on machine 3 and more in every further kernel. In
+the "compile" build `Dispatcher` types such calls with the argument types (``int64``), so
+each callee compiles once; no hydroftc function needs a literal argument (a tuple index,
+say). The "run" build keeps numba's literals: without them the case-1 loop ran 8 more
+instructions a step and was about 3 % slower in alternated runs (docs/performance.md,
+"Fifteenth stop"). Results are bit-identical either way.
+
 ``jit_parallel`` (``parallel=True``) is for the batched entry point only
 (`hydroftc.engine.kernel.run_batch`: ``prange`` over independent runs); it is compiled
 only when called, so a single run never pays for it.
@@ -80,7 +91,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import llvmlite.binding as llvm
-from numba.core import config
+from numba.core import config, types
 from numba.core.compiler_lock import global_compiler_lock
 from numba.core.registry import CPUDispatcher
 
@@ -129,11 +140,19 @@ def scalar_loops():
 
 
 class Dispatcher(CPUDispatcher):
-    """numba's CPU dispatcher, compiling every signature under `scalar_loops`."""
+    """numba's CPU dispatcher, compiling every signature under `scalar_loops`; in the
+    "compile" kernel build, one signature for a call from compiled code whatever constants
+    it passes (module docstring, "One signature per call type")."""
 
     def compile(self, sig):
         with scalar_loops():
             return super().compile(sig)
+
+    def get_call_template(self, args, kws):
+        if KERNEL_BUILD == "compile":
+            args = [types.unliteral(a) for a in args]
+            kws = {k: types.unliteral(v) for k, v in kws.items()}
+        return super().get_call_template(args, kws)
 
 
 class StageDispatcher(Dispatcher):
