@@ -193,6 +193,42 @@ def test_loading_records_use_and_a_new_module_prunes_once(folder, monkeypatch, c
     assert existing(again) == again  # once per process
 
 
+def test_threads_loading_a_stage_and_its_loop_module_at_once_get_one_of_each(folder,
+                                                                           clean_loaded):
+    """A sweep's threads start their setups at once: each loads the structure's stage
+    module, then a loop module that imports names from it (`codegen.loop_source`). A module
+    sits in sys.modules while it executes, so without `codegen._load_lock` one thread's
+    loop module imported from another thread's half-executed copy of the stage module
+    ("cannot import name '_fail'", measured in a two-thread sweep)."""
+    import threading
+
+    stage, loop = name(7), name(8)
+    stage_src = "import time\ntime.sleep(0.3)  # a stage module defines ~100 functions\n" \
+        "STRUCTURE = None\nVALUE = object()\n"
+    loop_src = f"from {stage} import VALUE\nSTRUCTURE = None\n"
+    start = threading.Barrier(2)
+    got, errors = [], []
+
+    def load():
+        start.wait()
+        try:
+            s = codegen._load_module(stage, lambda: stage_src, None)
+            lp = codegen._load_module(loop, lambda: loop_src, None)
+            got.append((s, lp))
+        except Exception as err:  # noqa: BLE001  (reported below)
+            errors.append(err)
+
+    threads = [threading.Thread(target=load) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+    (s1, l1), (s2, l2) = got
+    assert s1 is s2 and l1 is l2 and l1.VALUE is s1.VALUE
+    assert sys.modules[stage] is s1
+
+
 def test_auto_prune_can_be_turned_off(folder, monkeypatch):
     paths = fake_module(folder, name(1), 40)
     monkeypatch.setenv("HYDROFTC_CACHE_PRUNE", "0")

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from numba.core import event as numba_event
 
 import plugin_estimator  # noqa: F401  (registers the test plug-ins)
 from hydroftc import load_scenario, simulate
@@ -159,7 +160,7 @@ def test_the_static_trust_check_covers_the_bundled_steps():
         "    return _plugin_4(P, st, inp, k, h, out)" in imports
     assert "code = paper_eso_step(est_params[0], est_states[0], einp, kc, h, eout)" in dispatch
     assert "code = _plugin_step_4(est_params[4], est_states[4], einp, kc, h, eout)" in dispatch
-    text = codegen.kernel_source(None, K.ESTIMATOR_SET + ("copy_passthrough",))
+    text = codegen.loop_source("hydroftc.engine.kernel", K.ESTIMATOR_SET + ("copy_passthrough",))
     assert dispatch in text and imports in text
     compile(text, "kernel", "exec")
 
@@ -210,6 +211,32 @@ def test_the_generic_kernel_runs_a_plugin_like_the_generated_one():
     a, b = out["generated"], out["generic"]
     assert a["status"] == b["status"] == "ok" and a["rows"] == b["rows"]
     np.testing.assert_allclose(b["out"], a["out"], rtol=1e-12, atol=1e-12)
+
+
+def test_the_kernels_of_one_structure_share_its_stage_module():
+    """`codegen.generated_kernel`: the bundled set with the task-mode outer loop is the
+    structure's stage module itself; any other set or mode is a loop module over it, which
+    defines only the loop functions and takes every other name it reads from the stage
+    module (the same objects: their compiled code is shared). Nothing is compiled here."""
+    setup_p = build_setup(load_scenario("case1"), t_end=0.01).inputs["ftc_paper"].p
+    stages = codegen.generated_kernel(setup_p)
+    assert not hasattr(stages, "STAGES_MODULE") and stages.OUTER_LOOP is True
+    loops = [codegen.generated_kernel(setup_p, None, ("paper_eso",), outer_loop=False),
+             codegen.generated_kernel(setup_p, None, K.ESTIMATOR_SET, outer_loop=False),
+             codegen.generated_kernel(setup_p, None, ("jump_hold", "copy_passthrough"))]
+    assert len({m.__name__ for m in loops}) == 3
+    for mod, outer in zip(loops, (False, False, True), strict=True):
+        assert mod.STAGES_MODULE == stages.__name__ and mod.OUTER_LOOP is outer
+        own = {k for k, v in vars(mod).items()
+               if getattr(v, "__module__", None) == mod.__name__}
+        assert own <= {"run_loop", "run_batch", "run_kernel"} | {
+            k for k in own if k.startswith("_plugin_step_")}, own
+        assert {"run_loop", "run_batch", "run_kernel"} <= own
+        shared = [k for k, v in vars(mod).items() if getattr(stages, k, None) is v]
+        assert {"_sense", "_plant_step", "_save_row", "_inner_controller", "initial_bias"} \
+            <= set(shared)
+        src = Path(mod.__file__).read_text()
+        assert ("code = _outer_loop(" in src) is outer
 
 
 def test_a_new_process_registers_the_plugins_named_in_the_environment():
@@ -284,7 +311,22 @@ def test_a_kernel_with_fewer_estimators_gives_the_same_run(monkeypatch):
     assert full.estimators == K.ESTIMATOR_SET and small.estimators == ("paper_eso",)
     assert small.loop is not full.loop  # two kernels
     a = simulate(sc, estimators=K.ESTIMATOR_SET)  # the full set, in any build
-    b = simulate(sc)  # "used": paper_eso only
+    # the second kernel of the arm compiles its loop only: its stages and physics are the
+    # first one's (one stage module per structure; none compiled here on a warm cache), but
+    # for _plant_views, which takes the whole input and buffer tuples (their estimator
+    # tuples' types are the set's)
+    compiled = []
+
+    class Compiles(numba_event.Listener):
+        def on_start(self, event):
+            compiled.append(event.data["dispatcher"].py_func.__name__)
+
+        def on_end(self, event):
+            pass
+
+    with numba_event.install_listener("numba:compile", Compiles()):
+        b = simulate(sc)  # "used": paper_eso only
+    assert set(compiled) <= {"run_loop", "_plant_views"}, compiled
     for v in a.data_vars:
         np.testing.assert_array_equal(a[v].values, b[v].values)
     with pytest.raises(KeyError, match="gravity_ekf"):
@@ -296,8 +338,8 @@ def test_a_kernel_with_fewer_estimators_gives_the_same_run(monkeypatch):
     assert module(full).OUTER_LOOP is False and module(small).OUTER_LOOP is False
     assert K.OUTER_LOOP is True
     call = "code = _outer_loop("  # the call in run_loop (the stage is still defined)
-    assert call in codegen.kernel_source(None, ("paper_eso",))
-    assert call not in codegen.kernel_source(None, ("paper_eso",), False)
+    assert call in codegen.loop_source("hydroftc.engine.kernel", ("paper_eso",))
+    assert call not in codegen.loop_source("hydroftc.engine.kernel", ("paper_eso",), False)
     inp = small.inputs["ftc_paper"]
     cfg = inp.config.copy()
     cfg[K.C_MODE] = K.MODE_TASK

@@ -21,8 +21,11 @@ Modules:
   reads of ``p``: one module serves a Monte Carlo over masses or leakage.
 
 The closed loop (`hydroftc.engine.kernel`) calls these functions by their global names;
-``codegen.generated_kernel(p, p_m)`` writes a module with the generated physics followed by
-a copy of that kernel, so numba caches the whole loop per arm structure on disk (passing
-the generated dispatchers as arguments instead defeats numba's cache: the loop would
-recompile in every process). `status.Status` is the run status of the kernel and runner.
+``codegen.generated_kernel(p, p_m, estimators)`` writes a stage module per arm structure
+(the generated physics followed by a copy of that kernel) and, for an estimator set or mode
+other than the bundled set with the task-mode outer loop, a loop module over it (only
+``run_loop`` and what follows it, every other name imported from the stage module), so
+numba caches the whole loop on disk and the kernels of one structure share their stages
+and physics (passing the generated dispatchers as arguments instead defeats numba's cache:
+the loop would recompile in every process). `status.Status` is the run status of the kernel and runner.
 """

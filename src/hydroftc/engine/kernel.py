@@ -31,9 +31,11 @@ Estimators. The estimators a kernel can run are its estimator set: the bundled o
 parameters and states are the tuples ``inp.est_params`` / ``buf.est_states`` (one entry per
 estimator of the set; ``config[C_ESTIMATOR]`` is the variant's index), so every variant
 of a scenario runs one compiled kernel. The dispatch (a block marked in `run_loop`) has one
-branch per estimator of the bundled set; a kernel written by `hydroftc.engine.codegen` for
-a set with plug-ins rewrites that block and imports their step functions in the block of
-plug-in imports marked below.
+branch per estimator of the bundled set. Another set's kernel is a loop module written by
+`hydroftc.engine.codegen.loop_source`: `run_loop` and the functions after it, with that
+set's dispatch (and the plug-ins' steps imported), over the stages of this file's copy for
+the arm structure; so everything before `run_loop` is shared by every kernel of a
+structure, and only `run_loop` and what follows it may differ between kernels.
 
 Layouts. ``buf.sig`` (N_SIG, n) holds the controller's per-joint signals of the last control
 step (rows `SIG_*`, saved with the plant state), ``buf.ax`` (N_AX, 3) its 3-vectors (rows
@@ -123,7 +125,7 @@ N_SETTINGS = 7
 # which tests that the reconfiguration switch is the only difference between variants.
 ESTIMATOR_SET = ("paper_eso", "jump_hold", "gravity_ekf", "passthrough")
 # whether run_loop has the task-mode outer loop (PB-IC and IK): a generated kernel for a
-# joint-mode scenario (hydroftc.engine.codegen.kernel_module) is written without it
+# joint-mode scenario (a loop module, hydroftc.engine.codegen.loop_source) has it False
 OUTER_LOOP = True
 # status codes (hydroftc.engine.status.Status)
 ST_OK = int(Status.OK)
@@ -386,10 +388,6 @@ def model_wall_force(p_m, wm, q, out):
         out[0] = ke * pen * nx
         out[1] = ke * pen * ny
         out[2] = ke * pen * nz
-
-
-# ---- plug-in estimator imports (a kernel for a set with plug-ins imports their steps here) ----
-# ---- end of plug-in estimator imports ----
 
 
 # ---- bundled estimators: the step functions of hydroftc.estimation.bundled --------------
