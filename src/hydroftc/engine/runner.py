@@ -18,7 +18,6 @@ import contextlib
 import copy
 import json
 import math
-import sys
 import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -356,17 +355,15 @@ def _variant_name(ctx: EstimatorContext) -> str:
 def _compiling(dispatcher):
     """Around the first call of a kernel's function: `kernel_compile` (the build's LLVM
     level) and, when this process has not compiled or loaded it yet, `cache.compile_lock`
-    on its module, so processes that start the same kernel at once compile it once. A loop
-    module's first compile also compiles the stages of its stage module (`codegen.
-    loop_source`): it holds that module's lock first (always in this order: no deadlock),
-    so two kernels of one structure started at once compile those stages once."""
+    on its module, so processes that start the same kernel at once compile it once. Not
+    on a loop module's stage module (`codegen.loop_source`), whose stages its first compile
+    compiles too: a process starting another kernel of the structure would then idle for
+    the whole loop compile (measured, cold test suite on two workers: 3 min 33 s with that
+    lock, 3 min 01 s without; docs/performance.md, "Sixteenth stop")."""
     fn = getattr(dispatcher, "py_func", dispatcher)
     with contextlib.ExitStack() as stack:
         if not getattr(dispatcher, "signatures", ()):
-            stages = getattr(sys.modules.get(fn.__module__), "STAGES_MODULE", None)
-            for name in (stages, fn.__module__):
-                if name is not None:
-                    stack.enter_context(compile_lock(name))
+            stack.enter_context(compile_lock(fn.__module__))
         stack.enter_context(kernel_compile())
         yield
 
