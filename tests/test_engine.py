@@ -665,6 +665,14 @@ def test_a_kernel_module_name_carries_a_non_default_build(monkeypatch):
     monkeypatch.setattr(codegen, "KERNEL_BUILD", "compile")
     monkeypatch.setattr(codegen, "DEFAULT_INLINE_THRESHOLD", 0)
     assert codegen._build_salt() == "compile"
+    # a loop module over the generic kernel too (its stage module's name carries no build)
+    from hydroftc.engine import kernel
+
+    names = set()
+    for threshold in (0, 10000):
+        monkeypatch.setattr(codegen, "INLINE_THRESHOLD", threshold)
+        names.add(codegen._loop_module(kernel, ("paper_eso",), True).__name__)
+    assert len(names) == 2
     assert _jit.DEFAULT_INLINE_THRESHOLD == (10000 if _jit.KERNEL_BUILD == "run" else 0)
 
 
