@@ -78,6 +78,13 @@ say). The "run" build keeps numba's literals: without them the case-1 loop ran 8
 instructions a step and was about 3 % slower in alternated runs (docs/performance.md,
 "Fifteenth stop"). Results are bit-identical either way.
 
+**No cfunc wrappers.** numba gives every function a C-ABI wrapper besides the CPython one,
+for its use as a first-class function value (passed as an argument, ``numba.cfunc``);
+hydroftc calls every compiled function by its name, so no decorator here builds one
+(``no_cfunc_wrapper=True``). Measured on a cold case-1 run (`run` build, fresh caches,
+three alternated rounds): 27.9 / 24.9 / 29.2 s with the wrappers, 24.7 / 23.3 / 26.8 s
+without (docs/performance.md, "Sixteenth stop").
+
 ``jit_parallel`` (``parallel=True``) is for the batched entry point only
 (`hydroftc.engine.kernel.run_batch`: ``prange`` over independent runs); it is compiled
 only when called, so a single run never pays for it.
@@ -170,7 +177,7 @@ def decorator(dispatcher=Dispatcher, **options):
     function, as numba's own decorators return. The generated physics modules
     (`hydroftc.engine.codegen`) take their ``jit`` from here too."""
     targetoptions = {"nopython": True, "boundscheck": None, "nogil": True,
-                     "error_model": "numpy", **options}
+                     "error_model": "numpy", "no_cfunc_wrapper": True, **options}
 
     def decorate(fn):
         if config.DISABLE_JIT:
@@ -189,8 +196,7 @@ jit_loop = decorator(_nrt=False)
 jit_plugin = decorator(_nrt=True)
 jit_parallel = decorator(parallel=True, _nrt=True)
 # ``jit`` without the CPython wrapper (module docstring)
-jit_stage = decorator(StageDispatcher, no_cpython_wrapper=True, no_cfunc_wrapper=True,
-                       _nrt=False)
+jit_stage = decorator(StageDispatcher, no_cpython_wrapper=True, _nrt=False)
 
 KERNEL_BUILDS = ("run", "compile")
 KERNEL_BUILD = os.environ.get("HYDROFTC_KERNEL_BUILD", "run")
