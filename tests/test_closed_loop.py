@@ -117,6 +117,57 @@ def test_constant_arguments_compile_one_signature_in_the_compile_build(monkeypat
                                                                "Literal[int](2)"]
 
 
+
+def _typed_sites(a, m, k):  # nine float64 products, array reads of three kinds
+    x = a[0] * a[1] + a[2] * a[3] - a[k] * a[k + 1]
+    y = m[0, 1] * m[1, 0] + m[k, k] * x
+    z = (x * y) * (y * x) / (1.0 + x * x)
+    if bool(z > 0.0) and a[2] <= a[3]:
+        z = -z
+    return z * 2.0 + k
+
+
+def _typing(dispatcher):
+    """Every variable's type and every call site's signature of the one compiled signature."""
+    (cres,) = dispatcher.overloads.values()
+    ann = cres.type_annotation
+    return ({k: str(v) for k, v in ann.typemap.items()},
+            sorted((str(k), str(v)) for k, v in ann.calltypes.items()))
+
+
+def test_a_hydroftc_compile_types_each_call_type_once_and_as_numba_does(monkeypatch):
+    """While a hydroftc dispatcher compiles, numba's typing of a function type on plain
+    argument types runs once per (function, argument types) and is reused at every other
+    site (`hydroftc._jit`, "One typing per call type"): numba resolves ``float64 * float64``
+    at most once for the nine products here (none if an earlier compile of this process
+    did), a plain ``numba.njit`` compile of the same function once per site as before;
+    both give the same type to every variable and the same signature to every call
+    site, and the same result."""
+    import operator
+
+    import numba as nb
+
+    from hydroftc import _jit
+
+    resolved = {"n": 0}
+    numba_resolve = _jit._numba_get_call_type
+
+    def counting(self, context, args, kws):
+        if self.key[0] is operator.mul and tuple(args) == (nb.float64, nb.float64):
+            resolved["n"] += 1
+        return numba_resolve(self, context, args, kws)
+
+    monkeypatch.setattr(_jit, "_numba_get_call_type", counting)
+    a, m = np.array([0.3, -1.2, 0.7, 2.1, 0.4]), np.arange(9.0).reshape(3, 3) / 7.0
+    ours = _jit.jit(_typed_sites)
+    assert ours(a, m, 1) == _typed_sites(a, m, 1)
+    by_ours, resolved["n"] = resolved["n"], 0
+    plain = nb.njit(_typed_sites)
+    assert plain(a, m, 1) == ours(a, m, 1)
+    assert by_ours <= 1 and resolved["n"] >= 9
+    assert _typing(ours) == _typing(plain)
+    assert _jit._memo_depth == 0  # off again after the compiles
+
 _PURE_PYTHON_RUN = textwrap.dedent("""
     import sys, types
     import numpy as np

@@ -85,6 +85,25 @@ hydroftc calls every compiled function by its name, so no decorator here builds 
 three alternated rounds): 27.9 / 24.9 / 29.2 s with the wrappers, 24.7 / 23.3 / 26.8 s
 without (docs/performance.md, "Sixteenth stop").
 
+**One typing per call type.** numba types every call site on its own: for ``a * b`` on two
+float64 it tries each template of ``operator.mul`` in turn (the NumPy ufunc rules first,
+which look up a ufunc loop before they find that no argument is an array) and builds an
+error message for each one that fails; an array ``getitem`` goes through every overload
+of ``operator.getitem``. The generated physics is thousands of such sites: in the
+generated ``plant_rhs`` of a 6-DOF arm, 9495 typings took 2.5 of its 5.6 s of compile, and
+a case-1 kernel ("compile" build) spent 3.4 s typing 7627 operators and 2.7 s typing 1111
+array reads. While a `Dispatcher` here compiles (`memo_call_types`), the result of
+typing a numba function type on plain argument types (numbers, booleans, arrays, slices,
+None and tuples of them, literals included as their own types) is looked up in a table per
+typing context, keyed by the function type, the target and the argument types; any other
+call is typed as numba does. The table holds what numba computed: the same signature and
+the same implementation key (numba's typing templates are functions of the argument
+types; a function type that gains templates is a new type, hence a new key). Measured on
+machine 3 (cold case-1 run, fresh caches, alternated): "run" build 20.2-21.8 s against
+24.4-27.5 s, "compile" build 24.4-25.3 s against 27.5-28.9 s; the generated plant of a 6-DOF
+arm 3.6 s against 6.0 s (docs/performance.md, "Seventeenth stop"). A compile outside
+hydroftc's dispatchers (a user's own ``numba.njit``) is typed as before.
+
 ``jit_parallel`` (``parallel=True``) is for the batched entry point only
 (`hydroftc.engine.kernel.run_batch`: ``prange`` over independent runs); it is compiled
 only when called, so a single run never pays for it.
@@ -94,6 +113,7 @@ import functools
 import hashlib
 import os
 import threading
+import weakref
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -101,6 +121,8 @@ import llvmlite.binding as llvm
 from numba.core import config, types
 from numba.core.compiler_lock import global_compiler_lock
 from numba.core.registry import CPUDispatcher
+from numba.core.target_extension import get_local_target
+from numba.core.types.functions import BaseFunction
 
 
 @functools.cache
@@ -146,13 +168,63 @@ def scalar_loops():
             config.LOOP_VECTORIZE = old
 
 
+# ---- one typing per call type (module docstring) --------------------------------------------
+_memo_depth = 0  # > 0 while a hydroftc dispatcher compiles (under numba's compiler lock)
+# typing context -> {(function type, target, argument types): (signature, implementation key)}
+_call_types: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+# numba's own method (also when this module is executed again, as a reload would)
+_numba_get_call_type = getattr(BaseFunction.get_call_type, "numba_get_call_type",
+                               BaseFunction.get_call_type)
+
+
+def _plain(t) -> bool:
+    """Whether a numba type is one whose typing results the memo may reuse."""
+    if isinstance(t, types.Number | types.Boolean | types.Array | types.SliceType
+                  | types.NoneType):
+        return True
+    return isinstance(t, types.BaseTuple) and all(_plain(x) for x in t)
+
+
+def _memo_get_call_type(self, context, args, kws):
+    """`BaseFunction.get_call_type` through the memo, while `memo_call_types` is on."""
+    if _memo_depth == 0 or kws or not all(_plain(a) for a in args):
+        return _numba_get_call_type(self, context, args, kws)
+    table = _call_types.setdefault(context, {})
+    key = (self, get_local_target(context), tuple(args))
+    hit = table.get(key)
+    if hit is None:  # numba raises when no template matches: nothing stored
+        sig = _numba_get_call_type(self, context, args, kws)
+        hit = table[key] = (sig, self._impl_keys[sig.args])
+    else:  # what numba's own resolution leaves on the function type, for the lowering
+        self._impl_keys[hit[0].args] = hit[1]
+    return hit[0]
+
+
+_memo_get_call_type.numba_get_call_type = _numba_get_call_type
+BaseFunction.get_call_type = _memo_get_call_type
+
+
+@contextmanager
+def memo_call_types():
+    """Compile in here with the typing memo on (module docstring, "One typing per call
+    type"); nested uses are counted, and numba's re-entrant compiler lock is held."""
+    global _memo_depth
+    with global_compiler_lock:
+        _memo_depth += 1
+        try:
+            yield
+        finally:
+            _memo_depth -= 1
+
+
 class Dispatcher(CPUDispatcher):
-    """numba's CPU dispatcher, compiling every signature under `scalar_loops`; in the
+    """numba's CPU dispatcher, compiling every signature under `scalar_loops` and
+    `memo_call_types`; in the
     "compile" kernel build, one signature for a call from compiled code whatever constants
     it passes (module docstring, "One signature per call type")."""
 
     def compile(self, sig):
-        with scalar_loops():
+        with scalar_loops(), memo_call_types():
             return super().compile(sig)
 
     def get_call_template(self, args, kws):
