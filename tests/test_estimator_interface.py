@@ -216,7 +216,8 @@ def test_the_generic_kernel_runs_a_plugin_like_the_generated_one():
 def test_the_kernels_of_one_structure_share_its_stage_module():
     """`codegen.generated_kernel`: the bundled set with the task-mode outer loop is the
     structure's stage module itself; any other set or mode is a loop module over it, which
-    defines only the loop functions and takes every other name it reads from the stage
+    defines only the loop functions and `_plant_views` (the one stage that takes the set's
+    whole input and buffer types) and takes every other name it reads from the stage
     module (the same objects: their compiled code is shared). Nothing is compiled here."""
     setup_p = build_setup(load_scenario("case1"), t_end=0.01).inputs["ftc_paper"].p
     stages = codegen.generated_kernel(setup_p)
@@ -229,14 +230,40 @@ def test_the_kernels_of_one_structure_share_its_stage_module():
         assert mod.STAGES_MODULE == stages.__name__ and mod.OUTER_LOOP is outer
         own = {k for k, v in vars(mod).items()
                if getattr(v, "__module__", None) == mod.__name__}
-        assert own <= {"run_loop", "run_batch", "run_kernel"} | {
-            k for k in own if k.startswith("_plugin_step_")}, own
-        assert {"run_loop", "run_batch", "run_kernel"} <= own
+        loop_functions = {"run_loop", "_plant_views", "run_batch", "run_kernel"}
+        assert own <= loop_functions | {k for k in own if k.startswith("_plugin_step_")}, own
+        assert loop_functions <= own
         shared = [k for k, v in vars(mod).items() if getattr(stages, k, None) is v]
         assert {"_sense", "_plant_step", "_save_row", "_inner_controller", "initial_bias"} \
             <= set(shared)
         src = Path(mod.__file__).read_text()
         assert ("code = _outer_loop(" in src) is outer
+
+
+def test_a_plugin_kernel_leaves_its_stage_module_cache_readable_without_the_plugin(
+        plugin_runs):
+    """numba's cache index of a function is read whole, by unpickling, whenever a process
+    looks for a compiled signature of it; a signature that holds a plug-in's types names the
+    plug-in's module. After the plug-in kernel of the fixture has run, no index of the
+    case-1 stage module's functions names a plug-in module (a process without it on its
+    path, running a bundled kernel of the same arm, would fail with ModuleNotFoundError);
+    the index of the plug-in kernel's own `_plant_views` does."""
+    _, setup, _ = plugin_runs
+    loop = sys.modules[setup.loop.py_func.__module__]
+    stages = sys.modules[loop.STAGES_MODULE]
+
+    def index(disp):
+        path = Path(disp._cache._cache_file._index_path)
+        return path.read_bytes() if path.exists() else b""
+
+    plugin_modules = [b"plugin_estimator", b"my_estimator"]
+    assert any(m in index(loop._plant_views) for m in plugin_modules)
+    stage_functions = [v for v in vars(stages).values()
+                       if getattr(v, "__module__", None) == stages.__name__
+                       and hasattr(v, "_cache")]
+    assert sum(bool(index(f)) for f in stage_functions) >= 10  # the stages the run compiled
+    for f in stage_functions:
+        assert not any(m in index(f) for m in plugin_modules), f.py_func.__name__
 
 
 def test_a_new_process_registers_the_plugins_named_in_the_environment():

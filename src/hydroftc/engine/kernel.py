@@ -931,14 +931,6 @@ def _fail(status, t_fail, code, step, t):
     t_fail[0] = t
 
 
-@jit_stage
-def _plant_views(inp, buf):
-    """The plant's side of the loop, taken out of `inp` and `buf` once: its parameters and
-    work, its state, and the sensors' views (only the sense, plant-step, check, save and
-    oracle stages get them)."""
-    return inp.p, buf.wp, buf.x, inp.sense, buf.sense
-
-
 @jit_loop
 def run_loop(inp, buf, step0, step1, row0):
     """Run plant steps ``step0 <= step < step1`` of ``config[C_STEPS]``; returns rows saved.
@@ -1082,6 +1074,18 @@ def run_loop(inp, buf, step0, step1, row0):
         if save_phase == save_every:
             save_phase = 0
     return row
+
+
+@jit_stage
+def _plant_views(inp, buf):
+    """The plant's side of the loop, taken out of `inp` and `buf` once: its parameters and
+    work, its state, and the sensors' views (only the sense, plant-step, check, save and
+    oracle stages get them). After `run_loop`, so that each loop module has its own: it
+    takes the whole input and buffer types of its estimator set, which with a plug-in name
+    the plug-in's module, and numba's cache index of a stage module's function is read
+    whole by every kernel over that module (a process without the plug-in could not read
+    it: ModuleNotFoundError)."""
+    return inp.p, buf.wp, buf.x, inp.sense, buf.sense
 
 
 @jit_parallel
