@@ -371,8 +371,10 @@ def _compare_generated(name, rng, entry_points=None, trials=3):
     assert codegen.HEADER in Path(mod.__file__).read_text()
     wa = make_work(p)
     wb = make_work(p)
-    for _ in range(trials):
+    for trial in range(trials):
         x, u = random_state(rng, hyd)
+        if env[E_ON]:  # the wall 2 cm above the end effector (contact), then 2 cm below
+            p[int(p[P_WALL]) + E_OFFSET] = arm.fk(x[:n])[2] + (-0.02 if trial % 2 else 0.02)
         dist = rng.normal(size=n)
         for w in (wa, wb):
             w[work_block(p, "TAU_DIST")] = dist
@@ -431,6 +433,19 @@ def test_generated_matches_generic_locked_joints_and_cylinder(rng):
 def test_generated_plant_matches_generic_6dof(rng, name):
     # the plant only: compiling every entry point of a 6-DOF arm takes ~20 s
     _compare_generated(name, rng, ("plant_outputs", "plant_rhs", "rk4_step"))
+
+
+def test_tracing_refuses_a_branch_on_a_run_time_value():
+    """Every comparison of a traced run-time value raises (`codegen.Sym`), == and !=
+    included: Python's default for those compares identities and would trace one side of a
+    branch on a run-time value without a word."""
+    g = codegen._Graph()
+    x = g.node("ld", "p", 3)
+    for branch in (lambda: x == 0.0, lambda: x != 0.0, lambda: x < 1.0, lambda: bool(x),
+                   lambda: 0.0 == x):
+        with pytest.raises(codegen.TracingError):
+            branch()
+    assert len({x, g.node("ld", "p", 3)}) == 2  # still hashable (by identity)
 
 
 def test_generated_source_depends_on_structure_only():

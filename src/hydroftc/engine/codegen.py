@@ -217,7 +217,11 @@ class Sym:
         raise TracingError("generic physics branched on a run-time value; "
                            "move the branch into a BRANCHING_PRIMITIVE")
 
-    __bool__ = __lt__ = __le__ = __gt__ = __ge__ = __float__ = __int__ = __index__ = _branch
+    # == and != too: Python's default would compare identities, silently (a branch on a
+    # run-time value would then be traced as if the value were never equal)
+    __bool__ = __lt__ = __le__ = __gt__ = __ge__ = __eq__ = __ne__ = _branch
+    __float__ = __int__ = __index__ = _branch
+    __hash__ = object.__hash__
 
 
 class _SymNumpy:
