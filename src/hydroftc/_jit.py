@@ -98,11 +98,12 @@ None and tuples of them, literals included as their own types) is looked up in a
 typing context, keyed by the function type, the target and the argument types; any other
 call is typed as numba does. The table holds what numba computed: the same signature and
 the same implementation key (numba's typing templates are functions of the argument
-types; a function type that gains templates is a new type, hence a new key). Measured on
-machine 3 (cold case-1 run, fresh caches, alternated): "run" build 20.2-21.8 s against
-24.4-27.5 s, "compile" build 24.4-25.3 s against 27.5-28.9 s; the generated plant of a 6-DOF
-arm 3.6 s against 6.0 s (docs/performance.md, "Seventeenth stop"). A compile outside
-hydroftc's dispatchers (a user's own ``numba.njit``) is typed as before.
+types; a function type that gains templates is a new type, hence a new key). A case-1
+compile makes about 10 000 typings, of which numba now resolves about 400. Measured on
+machine 3 (fresh caches, alternated): the generated ``plant_rhs`` of the 6-DOF arm compiles
+in 3.6 s against 6.0 s; a cold case-1 run, 1-7 s shorter in every pair of two windows
+(docs/performance.md, "Seventeenth stop"). A compile outside hydroftc's dispatchers (a
+user's own ``numba.njit``) is typed as before.
 
 ``jit_parallel`` (``parallel=True``) is for the batched entry point only
 (`hydroftc.engine.kernel.run_batch`: ``prange`` over independent runs); it is compiled
@@ -219,9 +220,9 @@ def memo_call_types():
 
 class Dispatcher(CPUDispatcher):
     """numba's CPU dispatcher, compiling every signature under `scalar_loops` and
-    `memo_call_types`; in the
-    "compile" kernel build, one signature for a call from compiled code whatever constants
-    it passes (module docstring, "One signature per call type")."""
+    `memo_call_types`; in the "compile" kernel build, one signature for a call from
+    compiled code whatever constants it passes (module docstring, "One signature per call
+    type")."""
 
     def compile(self, sig):
         with scalar_loops(), memo_call_types():
