@@ -101,7 +101,7 @@ the same implementation key (numba's typing templates are functions of the argum
 types; a function type that gains templates is a new type, hence a new key). A case-1
 compile makes about 10 000 typings, of which numba now resolves about 400. Measured on
 machine 3 (fresh caches, alternated): the generated ``plant_rhs`` of the 6-DOF arm compiles
-in 3.6 s against 6.0 s; a cold case-1 run, 1-7 s shorter in every pair of two windows
+in 3.6 s against 6.0 s; a cold case-1 run, 0.7-7 s shorter in every pair of two windows
 (docs/performance.md, "Seventeenth stop"). A compile outside hydroftc's dispatchers (a
 user's own ``numba.njit``) is typed as before.
 
