@@ -43,6 +43,33 @@ def tree_paths(obj, prefix=()):
     yield prefix
 
 
+# Which kernel each worker of a parallel run compiles before its first test: the two that
+# most test files need (the paper arm without and with the wall: a stage module each).
+# Without this, both workers asked for the case-1 kernel within seconds of each other and
+# one waited on its compile lock, then the other on the case-2 one: 15.7 and 14.9 s of idle
+# core in one cold run (docs/performance.md, "Seventeenth stop").
+PREWARM = ("case1", "case2")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _prewarm_kernels(request):
+    """Worker k of a parallel run (pytest-xdist, two or more workers) of a session that
+    collected the case studies compiles ``PREWARM[k % 2]``'s kernel first (a 1-ms run),
+    so the two compile at once instead of one after the other. Nothing otherwise: a
+    serial run, or a run of a few files, compiles only what its tests need."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    files = {item.path.name for item in request.session.items}
+    if not worker.startswith("gw") or count < 2 or "test_case_studies.py" not in files \
+            or "test_kernel_equivalence.py" not in files:
+        return
+    from hydroftc import load_scenario
+    from hydroftc.engine.runner import build_setup, run_variant
+
+    setup = build_setup(load_scenario(PREWARM[int(worker[2:]) % 2]), t_end=1e-3)
+    run_variant(setup, next(iter(setup.inputs)))
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
