@@ -46,8 +46,9 @@ def tree_paths(obj, prefix=()):
 # Which kernel each worker of a parallel run compiles before its first test: the two that
 # most test files need (the paper arm without and with the wall: a stage module each).
 # Without this, both workers asked for the case-1 kernel within seconds of each other and
-# one waited on its compile lock, then the other on the case-2 one: 15.7 and 14.9 s of idle
-# core in one cold run (docs/performance.md, "Seventeenth stop").
+# one waited on its compile lock (and the other, later, on the case-2 one): 15.7 and 14.9 s
+# of idle core in a cold run of the sixteenth stop, 14.2 s in one of the seventeenth, none
+# with it (docs/performance.md, "Seventeenth stop").
 PREWARM = ("case1", "case2")
 
 
