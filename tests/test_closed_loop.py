@@ -168,6 +168,81 @@ def test_a_hydroftc_compile_types_each_call_type_once_and_as_numba_does(monkeypa
     assert _typing(ours) == _typing(plain)
     assert _jit._memo_depth == 0  # off again after the compiles
 
+_STAGED = textwrap.dedent("""
+    from hydroftc._jit import jit, jit_stage
+
+
+    @jit_stage
+    def affine(x, k):
+        return k * x + 1.0
+
+
+    @jit
+    def first_caller(x):
+        return affine(x, 3.0) - affine(-x, 0.5)
+
+
+    @jit
+    def second_caller(x):
+        return affine(x, -2.0) * affine(x, 0.25)
+""")
+_STAGED_FROM_CACHE = textwrap.dedent("""
+    import sys
+    sys.path.insert(0, sys.argv[1])
+    import staged
+    value = staged.second_caller(2.0)
+    print(value, sum(staged.affine.stats.cache_hits.values()))
+""")
+
+
+def test_a_stage_gets_no_machine_code_and_its_callers_run_its_code(tmp_path, monkeypatch):
+    """A stage's library (`hydroftc._jit`, "No machine code for a stage") goes through
+    neither numba's module passes nor the engine's machine code, its caller's library
+    through both; the caller runs the stage's code as linked in, and the disk cache keeps
+    the stage as LLVM bitcode: a new process loads it from there (a cache hit) to compile
+    another caller, which computes the same as Python. Asking the library for the stage's
+    own address emits its machine code then."""
+    import importlib
+
+    from hydroftc import _jit
+
+    (tmp_path / "staged.py").write_text(_STAGED)
+    finalized, optimized = [], []
+    numba_finalize, numba_optimize = _jit._numba_finalize_final_module, \
+        _jit._numba_optimize_final_module
+
+    def finalizing(lib):
+        finalized.append(lib.name)
+        return numba_finalize(lib)
+
+    def optimizing(lib):
+        optimized.append(lib.name)
+        return numba_optimize(lib)
+
+    monkeypatch.setattr(_jit, "_numba_finalize_final_module", finalizing)
+    monkeypatch.setattr(_jit, "_numba_optimize_final_module", optimizing)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "staged", raising=False)
+    staged = importlib.import_module("staged")
+    assert staged.first_caller(2.0) == (3.0 * 2.0 + 1.0) - (0.5 * -2.0 + 1.0)
+    assert "first_caller" in finalized and "first_caller" in optimized
+    assert "affine" not in finalized and "affine" not in optimized
+    (sig,) = staged.affine.signatures
+    lib = staged.affine.overloads[sig].library
+    assert lib._without_machine_code
+    assert lib.serialize_using_object_code()[1] == "bitcode"
+
+    out = subprocess.run([sys.executable, "-c", _STAGED_FROM_CACHE, str(tmp_path)],
+                         capture_output=True, text=True, timeout=120, check=True).stdout
+    value, hits = out.split()
+    assert float(value) == (-2.0 * 2.0 + 1.0) * (0.25 * 2.0 + 1.0) and int(hits) == 1
+
+    (name,) = [f.name for f in lib.get_defined_functions() if "affine" in f.name]
+    assert lib.get_pointer_to_function(name) != 0 and not lib._without_machine_code
+    assert "affine" in finalized
+    monkeypatch.delitem(sys.modules, "staged")
+
+
 _PURE_PYTHON_RUN = textwrap.dedent("""
     import sys, types
     import numpy as np

@@ -85,6 +85,26 @@ hydroftc calls every compiled function by its name, so no decorator here builds 
 three alternated rounds): 27.9 / 24.9 / 29.2 s with the wrappers, 24.7 / 23.3 / 26.8 s
 without (docs/performance.md, "Sixteenth stop").
 
+**No machine code for a stage.** numba finalises every function's library on its own: it
+runs LLVM's module passes on it, then has the JIT engine emit its machine code; a caller
+links the callee's optimised module in (``linkonce_odr``) and runs the module passes again
+on the whole. Only compiled code calls a stage (`jit_stage`), always with its module
+linked in, so its own passes and machine code served nothing but the engine's symbol
+table, through which a call that LLVM had not inlined went to the stage's separately
+compiled copy. While a stage compiles (`Dispatcher`), its library is final without either:
+the engine gets only a module of its environment globals, whose address numba writes next
+(``set_env``); its callers optimise its IR where they link it; the disk cache keeps it as
+LLVM bitcode (numba's other kind of entry) instead of object code; asking it for a
+function's address emits its machine code then (nothing in hydroftc asks). Measured on
+machine 3 (fresh caches): a cold case-1 run no longer spends 0.8-1.1 s on the stages'
+module passes and 0.7 s on their machine code ("run" build; 1.6-1.8 s and 1.7 s in the
+"compile" build), and ``run_loop``'s module passes took no longer (1.8-2.2 s either way);
+the cold test suite took 160 s (user 282 s) against 176 s (user 315 s). The loop's code
+changes: 4443 instructions a step instead of 4430, L1i misses 54.0 -> 19.5
+(``benchmarks/count_instructions.py --front-end``), the same time in six alternated rounds
+(min 0.532-0.574 against 0.533-0.556 us); every result bit-identical
+(docs/performance.md, "Eighteenth stop").
+
 **One typing per call type.** numba types every call site on its own: for ``a * b`` on two
 float64 it tries each template of ``operator.mul`` in turn (the NumPy ufunc rules first,
 which look up a ufunc loop before they find that no argument is an array) and builds an
@@ -119,7 +139,9 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import llvmlite.binding as llvm
+import llvmlite.ir as llvmir
 from numba.core import config, types
+from numba.core.codegen import JITCodeLibrary
 from numba.core.compiler_lock import global_compiler_lock
 from numba.core.registry import CPUDispatcher
 from numba.core.target_extension import get_local_target
@@ -218,14 +240,119 @@ def memo_call_types():
             _memo_depth -= 1
 
 
+# ---- no machine code for a stage (module docstring) ------------------------------------------
+# what each hydroftc compile in progress compiles: a stage's qualname, or None (under numba's
+# compiler lock, so one thread at a time)
+_compiling: list = []
+_numba_finalize_final_module = getattr(
+    JITCodeLibrary._finalize_final_module, "numba_finalize_final_module",
+    JITCodeLibrary._finalize_final_module)
+_numba_get_pointer_to_function = getattr(
+    JITCodeLibrary.get_pointer_to_function, "numba_get_pointer_to_function",
+    JITCodeLibrary.get_pointer_to_function)
+_numba_serialize_using_object_code = getattr(
+    JITCodeLibrary.serialize_using_object_code, "numba_serialize_using_object_code",
+    JITCodeLibrary.serialize_using_object_code)
+
+
+def _finalize_final_module(self):
+    """`JITCodeLibrary._finalize_final_module` without adding the module to the JIT engine
+    (so without machine code) for the library of the stage being compiled; it stays
+    final, and ready for linking into its callers."""
+    if not (_compiling and _compiling[-1] == self.name
+            and getattr(self, "_compiled_object", None) is None):
+        return _numba_finalize_final_module(self)
+    self._finalize_dynamic_globals()
+    self._verify_declare_only_symbols()
+    # numba writes the address of each function's environment into its global
+    # (``set_env``), in the engine, right after this; a caller's linked copy of the global
+    # resolves to the engine's. So the engine gets a module of this library's new
+    # environment globals, and nothing else.
+    engine = self._codegen._engine
+    envs = [gv for gv in self._final_module.global_variables
+            if "NumbaEnv" in gv.name and not engine.is_symbol_defined(gv.name)]
+    if envs:
+        module = self._codegen._create_empty_module(f"{self.name}.environments")
+        for gv in envs:
+            env = llvmir.GlobalVariable(module, llvmir.IntType(8).as_pointer(), gv.name)
+            env.linkage = "common"
+            env.initializer = llvmir.Constant(env.type.pointee, None)
+        self._environment_module = llvm.parse_assembly(str(module))
+        self._codegen._add_module(self._environment_module)
+        engine.finalize_object()
+    self._finalized = True
+    self._without_machine_code = True
+
+
+def _get_pointer_to_function(self, name):
+    """`JITCodeLibrary.get_pointer_to_function`, emitting the machine code of a stage's
+    library first if it defines ``name`` (nothing in hydroftc asks: a stage has no
+    CPython wrapper to point to)."""
+    if getattr(self, "_without_machine_code", False):
+        defined = any(f.name == name and not f.is_declaration
+                      for f in self._final_module.functions)
+        if not defined:
+            return 0
+        self._without_machine_code = False
+        self._finalized = False
+        _numba_finalize_final_module(self)
+    return _numba_get_pointer_to_function(self, name)
+
+
+def _serialize_using_object_code(self):
+    """`JITCodeLibrary.serialize_using_object_code`; a stage's library without machine
+    code goes to the disk cache as its LLVM bitcode, numba's other kind of entry."""
+    if getattr(self, "_without_machine_code", False):
+        return self.serialize_using_bitcode()
+    return _numba_serialize_using_object_code(self)
+
+
+_numba_optimize_final_module = getattr(
+    JITCodeLibrary._optimize_final_module, "numba_optimize_final_module",
+    JITCodeLibrary._optimize_final_module)
+
+
+def _optimize_final_module(self):
+    """`JITCodeLibrary._optimize_final_module`, except for the library of the stage being
+    compiled: its callers' module passes optimise it, once, where it is linked in."""
+    if not (_compiling and _compiling[-1] == self.name):
+        _numba_optimize_final_module(self)
+
+
+_optimize_final_module.numba_optimize_final_module = _numba_optimize_final_module
+JITCodeLibrary._optimize_final_module = _optimize_final_module
+_finalize_final_module.numba_finalize_final_module = _numba_finalize_final_module
+_get_pointer_to_function.numba_get_pointer_to_function = _numba_get_pointer_to_function
+_serialize_using_object_code.numba_serialize_using_object_code = (
+    _numba_serialize_using_object_code)
+JITCodeLibrary._finalize_final_module = _finalize_final_module
+JITCodeLibrary.get_pointer_to_function = _get_pointer_to_function
+JITCodeLibrary.serialize_using_object_code = _serialize_using_object_code
+
+
+@contextmanager
+def _compiling_stage(qualname):
+    """Compile in here: the library numba builds for ``qualname`` (a stage's name, or None)
+    gets no machine code; nested compiles push their own entry."""
+    with global_compiler_lock:
+        _compiling.append(qualname)
+        try:
+            yield
+        finally:
+            _compiling.pop()
+
+
 class Dispatcher(CPUDispatcher):
     """numba's CPU dispatcher, compiling every signature under `scalar_loops` and
     `memo_call_types`; in the "compile" kernel build, one signature for a call from
     compiled code whatever constants it passes (module docstring, "One signature per call
     type")."""
 
+    _stage = False
+
     def compile(self, sig):
-        with scalar_loops(), memo_call_types():
+        stage = self.py_func.__qualname__ if self._stage else None
+        with scalar_loops(), memo_call_types(), _compiling_stage(stage):
             return super().compile(sig)
 
     def get_call_template(self, args, kws):
@@ -236,7 +363,11 @@ class Dispatcher(CPUDispatcher):
 
 
 class StageDispatcher(Dispatcher):
-    """A dispatcher without a CPython wrapper (``jit_stage``): compiled callers only."""
+    """A dispatcher without a CPython wrapper (``jit_stage``): compiled callers only, which
+    link its LLVM module in; its library gets no machine code of its own (module
+    docstring, "No machine code for a stage")."""
+
+    _stage = True
 
     def __call__(self, *args, **kwargs):
         raise TypeError(f"{self.py_func.__module__}.{self.py_func.__qualname__} is a "
