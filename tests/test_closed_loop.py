@@ -159,7 +159,10 @@ def test_a_hydroftc_compile_types_each_call_type_once_and_as_numba_does(monkeypa
 
     monkeypatch.setattr(_jit, "_numba_get_call_type", counting)
     a, m = np.array([0.3, -1.2, 0.7, 2.1, 0.4]), np.arange(9.0).reshape(3, 3) / 7.0
-    ours = _jit.jit(_typed_sites)
+    # the options of ``_jit.jit`` without its disk cache: a cache hit would compile nothing
+    # (a second run of the suite in one checkout, numba's cache beside the test file)
+    options = dict(_jit.jit(_typed_sites).targetoptions)
+    ours = _jit.Dispatcher(py_func=_typed_sites, locals={}, targetoptions=options)
     assert ours(a, m, 1) == _typed_sites(a, m, 1)
     by_ours, resolved["n"] = resolved["n"], 0
     plain = nb.njit(_typed_sites)

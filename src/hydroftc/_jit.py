@@ -99,11 +99,12 @@ function's address emits its machine code then (nothing in hydroftc asks). Measu
 machine 3 (fresh caches): a cold case-1 run no longer spends 0.8-1.1 s on the stages'
 module passes and 0.7 s on their machine code ("run" build; 1.6-1.8 s and 1.7 s in the
 "compile" build), and ``run_loop``'s module passes took no longer (1.8-2.2 s either way);
-the cold test suite took 160 s (user 282 s) against 176 s (user 315 s). The loop's code
-changes: 4443 instructions a step instead of 4430, L1i misses 54.0 -> 19.5
-(``benchmarks/count_instructions.py --front-end``), the same time in six alternated rounds
-(min 0.532-0.574 against 0.533-0.556 us); every result bit-identical
-(docs/performance.md, "Eighteenth stop").
+two alternated pairs of cold test suites took 160 and 150 s (user 282 and 265 s) against
+176 and 159 s (user 315 and 283 s). The loop's code changes: for ``ftc_paper`` 4448
+instructions a step instead of 4435 and 19.5 L1i misses instead of 54.0
+(``benchmarks/count_instructions.py --front-end``), the same time in alternated rounds;
+``ftc_best`` faster in all four rounds (0.543-0.568 against 0.577-0.624 us). Every result
+is bit-identical (docs/performance.md, "Eighteenth stop").
 
 **One typing per call type.** numba types every call site on its own: for ``a * b`` on two
 float64 it tries each template of ``operator.mul`` in turn (the NumPy ufunc rules first,
