@@ -171,6 +171,7 @@ def test_a_hydroftc_compile_types_each_call_type_once_and_as_numba_does(monkeypa
     assert _typing(ours) == _typing(plain)
     assert _jit._memo_depth == 0  # off again after the compiles
 
+
 _STAGED = textwrap.dedent("""
     from hydroftc._jit import jit, jit_stage
 

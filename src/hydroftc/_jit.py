@@ -245,23 +245,37 @@ def memo_call_types():
 # what each hydroftc compile in progress compiles: a stage's qualname, or None (under numba's
 # compiler lock, so one thread at a time)
 _compiling: list = []
-_numba_finalize_final_module = getattr(
-    JITCodeLibrary._finalize_final_module, "numba_finalize_final_module",
-    JITCodeLibrary._finalize_final_module)
-_numba_get_pointer_to_function = getattr(
-    JITCodeLibrary.get_pointer_to_function, "numba_get_pointer_to_function",
-    JITCodeLibrary.get_pointer_to_function)
-_numba_serialize_using_object_code = getattr(
-    JITCodeLibrary.serialize_using_object_code, "numba_serialize_using_object_code",
-    JITCodeLibrary.serialize_using_object_code)
+
+
+def _numba_method(name):
+    """numba's own `JITCodeLibrary` method (also when this module is executed again)."""
+    method = getattr(JITCodeLibrary, name)
+    return getattr(method, "numba_method", method)
+
+
+_numba_optimize_final_module = _numba_method("_optimize_final_module")
+_numba_finalize_final_module = _numba_method("_finalize_final_module")
+_numba_get_pointer_to_function = _numba_method("get_pointer_to_function")
+_numba_serialize_using_object_code = _numba_method("serialize_using_object_code")
+
+
+def _of_the_stage_compiling(library) -> bool:
+    """Whether ``library`` is the one numba builds for the stage being compiled."""
+    return bool(_compiling) and _compiling[-1] == library.name
+
+
+def _optimize_final_module(self):
+    """`JITCodeLibrary._optimize_final_module`, except for the library of the stage being
+    compiled: its callers' module passes optimise it, once, where it is linked in."""
+    if not _of_the_stage_compiling(self):
+        _numba_optimize_final_module(self)
 
 
 def _finalize_final_module(self):
     """`JITCodeLibrary._finalize_final_module` without adding the module to the JIT engine
-    (so without machine code) for the library of the stage being compiled; it stays
-    final, and ready for linking into its callers."""
-    if not (_compiling and _compiling[-1] == self.name
-            and getattr(self, "_compiled_object", None) is None):
+    (so without machine code) for the library of the stage being compiled (not one loaded
+    with object code from numba's cache); it stays final, ready for linking into callers."""
+    if not _of_the_stage_compiling(self) or getattr(self, "_compiled_object", None):
         return _numba_finalize_final_module(self)
     self._finalize_dynamic_globals()
     self._verify_declare_only_symbols()
@@ -290,9 +304,8 @@ def _get_pointer_to_function(self, name):
     library first if it defines ``name`` (nothing in hydroftc asks: a stage has no
     CPython wrapper to point to)."""
     if getattr(self, "_without_machine_code", False):
-        defined = any(f.name == name and not f.is_declaration
-                      for f in self._final_module.functions)
-        if not defined:
+        if not any(f.name == name and not f.is_declaration
+                   for f in self._final_module.functions):
             return 0
         self._without_machine_code = False
         self._finalized = False
@@ -308,27 +321,12 @@ def _serialize_using_object_code(self):
     return _numba_serialize_using_object_code(self)
 
 
-_numba_optimize_final_module = getattr(
-    JITCodeLibrary._optimize_final_module, "numba_optimize_final_module",
-    JITCodeLibrary._optimize_final_module)
-
-
-def _optimize_final_module(self):
-    """`JITCodeLibrary._optimize_final_module`, except for the library of the stage being
-    compiled: its callers' module passes optimise it, once, where it is linked in."""
-    if not (_compiling and _compiling[-1] == self.name):
-        _numba_optimize_final_module(self)
-
-
-_optimize_final_module.numba_optimize_final_module = _numba_optimize_final_module
-JITCodeLibrary._optimize_final_module = _optimize_final_module
-_finalize_final_module.numba_finalize_final_module = _numba_finalize_final_module
-_get_pointer_to_function.numba_get_pointer_to_function = _numba_get_pointer_to_function
-_serialize_using_object_code.numba_serialize_using_object_code = (
-    _numba_serialize_using_object_code)
-JITCodeLibrary._finalize_final_module = _finalize_final_module
-JITCodeLibrary.get_pointer_to_function = _get_pointer_to_function
-JITCodeLibrary.serialize_using_object_code = _serialize_using_object_code
+for _ours, _numba in ((_optimize_final_module, _numba_optimize_final_module),
+                      (_finalize_final_module, _numba_finalize_final_module),
+                      (_get_pointer_to_function, _numba_get_pointer_to_function),
+                      (_serialize_using_object_code, _numba_serialize_using_object_code)):
+    _ours.numba_method = _numba
+    setattr(JITCodeLibrary, _numba.__name__, _ours)
 
 
 @contextmanager
