@@ -226,7 +226,7 @@ def test_a_stage_gets_no_machine_code_and_its_callers_run_its_code(tmp_path, mon
     monkeypatch.setattr(_jit, "_numba_finalize_final_module", finalizing)
     monkeypatch.setattr(_jit, "_numba_optimize_final_module", optimizing)
     monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.delitem(sys.modules, "staged", raising=False)
+    monkeypatch.delitem(sys.modules, "staged", raising=False)  # and gone again at teardown
     staged = importlib.import_module("staged")
     assert staged.first_caller(2.0) == (3.0 * 2.0 + 1.0) - (0.5 * -2.0 + 1.0)
     assert "first_caller" in finalized and "first_caller" in optimized
@@ -244,7 +244,6 @@ def test_a_stage_gets_no_machine_code_and_its_callers_run_its_code(tmp_path, mon
     (name,) = [f.name for f in lib.get_defined_functions() if "affine" in f.name]
     assert lib.get_pointer_to_function(name) != 0 and not lib._without_machine_code
     assert "affine" in finalized
-    monkeypatch.delitem(sys.modules, "staged")
 
 
 _PURE_PYTHON_RUN = textwrap.dedent("""
