@@ -297,6 +297,31 @@ def test_the_engine_runs_in_pure_python_and_equals_the_compiled_run(tmp_path):
         assert np.nanmax(np.abs(a - b), initial=0.0) <= 1e-12 * scale, (k, scale)
 
 
+def test_buffers_of_another_joint_count_are_refused_before_any_step():
+    """The case-1 kernel, generated for the paper's 2-joint arm, states its joint count
+    (``N_JOINTS``, which lets LLVM unroll its loops over joints); buffers with a joint or a
+    Cartesian dimension that is not the kernel's raise, naming the count, and the loop
+    runs no step on them (the compiled code has no bounds checks: it would read and write
+    past their ends). The setup's own buffers run."""
+    from hydroftc.engine import kernel as K
+    from hydroftc.engine.runner import _buffers, build_setup
+
+    setup = build_setup(load_scenario("case1"), t_end=1e-3)  # the first test's kernel
+    assert sys.modules[setup.loop.py_func.__module__].N_JOINTS == 2
+    inp = setup.inputs["ftc_paper"]
+    good = _buffers(setup, inp)
+    eout = good.est_out
+    for bad in (good._replace(u=np.zeros(3)), good._replace(sig=np.zeros((K.N_SIG, 1))),
+                good._replace(est_out=eout._replace(f2=np.zeros(2)))):
+        x0 = bad.x.copy()
+        with pytest.raises(ValueError, match="joint dimension must be 2"):
+            K.run_kernel(inp, bad, 0, 10, 0, setup.loop)
+        np.testing.assert_array_equal(bad.x, x0)
+        assert bad.status[K.STATUS_CODE] == K.ST_OK
+    assert K.run_kernel(inp, good, 0, 10, 0, setup.loop) == 1
+    assert not np.array_equal(good.x, setup.x0)
+
+
 def test_sliding_surface_lyapunov_decreases_after_transient():
     """V12 = 1/2 s1^T M s1 + 1/2 s2^T s2 (the s1, s2 part of (32)) after a disturbance: a
     2 deg encoder step (the loop sees it until the detector absorbs it) kicks V12 up; it then

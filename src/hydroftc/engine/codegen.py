@@ -463,6 +463,7 @@ def generate_source(p: np.ndarray, *, fastmath: bool = False) -> str:
         ")",
         "",
         f"STRUCTURE = {structure_key(p)!r}",
+        f"N_JOINTS = {n}  # the kernel's loop folds its loops over joints with it",
         "",
         "jit = decorator(_nrt=False"
         + (', fastmath={"contract", "arcp"})' if fastmath else ")"),

@@ -101,6 +101,7 @@ mass_matrix = _physics.mass_matrix
 model_acceleration = _physics.model_acceleration
 plant_outputs = _physics.plant_outputs
 rk4_step = _physics.rk4_step
+N_JOINTS = 0  # any joint count (a generated kernel states its arm's: `run_loop`)
 # ---- end of generic physics ----
 
 # configuration integers (indices into KernelInput.config)
@@ -933,7 +934,9 @@ def _fail(status, t_fail, code, step, t):
 
 @jit_loop
 def run_loop(inp, buf, step0, step1, row0):
-    """Run plant steps ``step0 <= step < step1`` of ``config[C_STEPS]``; returns rows saved.
+    """Run plant steps ``step0 <= step < step1`` of ``config[C_STEPS]``; returns rows saved,
+    or -1 without running when the buffers do not fit the kernel's joint count
+    (`_fits_joint_count`; `run_kernel` raises then).
 
     All loop state lives in `buf` (and noise depends on the step index only), so a run can
     be split into chunks (progress reporting) without changing a single sample. Every
@@ -1004,13 +1007,20 @@ def run_loop(inp, buf, step0, step1, row0):
     q_c = scr[SCR_Q_C]
     qd_c = scr[SCR_QD_C]
     fgu = scr[SCR_FGU]
-    p_plant, wp, x, sense_in, sense_buf = _plant_views(inp, buf)
     row = row0
     # kc = step // ctrl_every, ctrl_phase = step % ctrl_every, save_phase = step % save_every,
     # counted instead of divided: an integer division is 26 cycles (4 a step were)
     kc = step0 // ctrl_every
     ctrl_phase = step0 % ctrl_every
     save_phase = step0 % save_every
+    # the joint count: in a kernel generated for an arm structure a literal (N_JOINTS), so
+    # past this check LLVM knows every buffer's joint dimension, unrolls the loops over
+    # joints and folds the row offsets (250 of 4450 instructions a case-1 step,
+    # docs/performance.md); in the generic kernel the buffers' own
+    n = N_JOINTS if N_JOINTS > 0 else u.shape[0]
+    p_plant, wp, x, sense_in, sense_buf, plant_fits = _plant_views(inp, buf, n)
+    if not (plant_fits and _fits_joint_count(inp, buf, n)):
+        return -1
     for step in range(step0, min(step1, n_steps + 1)):
         first = step == 0
         t = step / steps_per_s if steps_per_s > 0.0 else step * dt
@@ -1077,24 +1087,47 @@ def run_loop(inp, buf, step0, step1, row0):
 
 
 @jit_stage
-def _plant_views(inp, buf):
+def _fits_joint_count(inp, buf, n):
+    """Whether every joint dimension of the loop's buffers but the plant's (`_plant_views`
+    checks those) and of the FBSMC gains is n, and every Cartesian one 3; the estimators'
+    own arrays are not checked. After `run_loop` for the reason `_plant_views` gives."""
+    ei = buf.est_in
+    eo = buf.est_out
+    return (buf.u.shape[0] == n and ei.u.shape[0] == n and buf.pm.shape[0] == 2 * n
+            and ei.pm.shape[0] == 2 * n and buf.zl.shape[0] == n and buf.lev.shape[0] == n
+            and buf.mem.shape[1] == n and buf.sig.shape[1] == n and buf.scr.shape[1] == n
+            and inp.fb.shape[0] == n and ei.y.shape[0] == n and ei.qd_lev.shape[0] == n
+            and ei.x3m.shape[0] == n and ei.v0.shape[0] == n and ei.oracle_q.shape[0] == n
+            and ei.oracle_qd.shape[0] == n and eo.q.shape[0] == n and eo.qd.shape[0] == n
+            and eo.f1.shape[0] == n and eo.y_hat.shape[0] == n and eo.flag.shape[0] == n
+            and eo.f2.shape[0] == 3 and eo.f_model.shape[0] == 3 and ei.fm.shape[0] == 3
+            and buf.ax.shape[1] == 3 and buf.scr3.shape[1] == 3 and buf.ik_A.shape[0] == n
+            and buf.ik_A.shape[1] == n and buf.ik_L.shape[0] == n and buf.ik_L.shape[1] == n)
+
+
+@jit_stage
+def _plant_views(inp, buf, n):
     """The plant's side of the loop, taken out of `inp` and `buf` once: its parameters and
     work, its state, and the sensors' views (only the sense, plant-step, check, save and
-    oracle stages get them). After `run_loop`, so that each loop module has its own: it
+    oracle stages get them), and whether their joint dimensions are those of n joints. After `run_loop`, so that each loop module has its own: it
     takes the whole input and buffer types of its estimator set, which with a plug-in name
     the plug-in's module, and numba's cache index of a stage module's function is read
     whole by every kernel over that module (a process without the plug-in could not read
     it: ModuleNotFoundError)."""
-    return inp.p, buf.wp, buf.x, inp.sense, buf.sense
+    sb = buf.sense
+    fits = (buf.x.shape[0] == 4 * n and sb.x.shape[0] == 4 * n and sb.pm.shape[0] == 2 * n
+            and sb.fp.shape[0] == 2 * n)
+    return inp.p, buf.wp, buf.x, inp.sense, sb, fits
 
 
 @jit_parallel
 def run_batch(inputs, buffers, rows):
     """Run whole runs ``inputs[i]`` on ``buffers[i]`` (numba typed lists of one
     `KernelInput` / `KernelBuffers` type each, i.e. one arm structure), ``prange`` over
-    the runs; ``rows[i]`` gets the rows saved. Each run is `run_loop` over all its steps
-    on its own buffers (the inputs are only read), so every run is bit-identical to a
-    one-at-a-time run. Threads: ``numba.set_num_threads`` (at most NUMBA_NUM_THREADS)."""
+    the runs; ``rows[i]`` gets the rows saved (-1: buffers that do not fit, as `run_loop`;
+    the runner passes each run through `run_kernel` first, which raises for those). Each
+    run is `run_loop` over all its steps on its own buffers (the inputs are only read), so
+    every run is bit-identical to a one-at-a-time run. Threads: ``numba.set_num_threads`` (at most NUMBA_NUM_THREADS)."""
     for k in prange(len(inputs)):
         i = np.intp(k)  # the parfor index may be unsigned; the typed list wants intp
         inp = inputs[i]
@@ -1105,10 +1138,17 @@ def run_kernel(inp, buf, step0, step1, row0, loop=None):
     """Run `loop` (a compiled ``run_loop``: a generated kernel's, or by default this
     module's generic-engine one) over plant steps ``step0 <= step < step1``; returns rows
     saved. The runner calls this, with ``loop = setup.loop``. A task-mode input on a kernel
-    built without the outer loop (`OUTER_LOOP`) raises instead of running."""
+    built without the outer loop (`OUTER_LOOP`) raises instead of running, and so do
+    buffers whose joint count is not the kernel's (the loop runs no step then)."""
     loop = run_loop if loop is None else loop
     module = sys.modules[getattr(loop, "py_func", loop).__module__]
     if inp.config[C_MODE] == MODE_TASK and not module.OUTER_LOOP:
         raise ValueError("a task-mode run on a kernel built for joint mode (no outer loop): "
                          "build the setup from the task-mode scenario")
-    return loop(inp, buf, step0, step1, row0)
+    rows = loop(inp, buf, step0, step1, row0)
+    if rows < 0:
+        n = getattr(module, "N_JOINTS", 0) or buf.u.shape[0]
+        raise ValueError(f"the buffers do not fit the kernel: each joint dimension must be "
+                         f"{n} (KernelBuffers, EstimatorInput/Output, KernelInput.fb) and "
+                         "each Cartesian one 3; build them with the setup's own arm")
+    return rows
