@@ -77,7 +77,7 @@ from hydroftc.engine.physics import _at, geometry, valve_command, x3_drift, x3_t
 from hydroftc.engine.status import Status
 from hydroftc.estimation.detector import nb_detector_step, nb_jump_hold_step
 from hydroftc.estimation.ekf import nb_ekf_begin, nb_ekf_step
-from hydroftc.estimation.eso import nb_eso_step, nb_leakage_step
+from hydroftc.estimation.eso import nb_eso_force_step, nb_eso_step, nb_leakage_step
 from hydroftc.estimation.levant import nb_levant_step_gains
 from hydroftc.faults import (
     SENSOR_ENCODER,
@@ -412,6 +412,15 @@ def _eso_steps(eso, z, zf2, inp, acc, out):
 
 
 @jit_inline
+def _eso_force_part(eso, zf2, inp, out):
+    """The force part (38) of `_eso_steps` alone (it reads nothing of the encoder part):
+    the estimators that estimate the angles themselves."""
+    nb_eso_force_step(eso, zf2, inp.fm, out.f_model)
+    for k in range(3):
+        out.f2[k] = zf2[k]
+
+
+@jit_inline
 def _start_eso(z, zf2, inp):
     """The ESO (13)/(38) at the first sample: the reading, the reference velocity, no
     encoder fault, the force fault equal to the force reading (no wall force assumed)."""
@@ -419,6 +428,12 @@ def _start_eso(z, zf2, inp):
         z[j, 0] = inp.y[j]
         z[j, 1] = inp.v0[j]
         z[j, 2] = 0.0
+    _start_force_part(zf2, inp)
+
+
+@jit_inline
+def _start_force_part(zf2, inp):
+    """The force part (38) at the first sample: the force fault equal to the reading."""
     for k in range(3):
         zf2[k] = inp.fm[k]
 
@@ -560,7 +575,7 @@ def jump_hold_step(P, st, inp, k, h, out):
     y = inp.y
     n = y.shape[0]
     if k == 0:
-        _start_eso(st.z, st.zf2, inp)
+        _start_force_part(st.zf2, inp)
         for j in range(n):
             zj[j, 0] = y[j]
             zj[j, 1] = inp.v0[j]
@@ -569,7 +584,7 @@ def jump_hold_step(P, st, inp, k, h, out):
     for j in range(n):
         q_c[j] = zj[j, 0]
     model_wall_force(inp.p_m, inp.wm, q_c, out.f_model)
-    _eso_steps(P.eso, st.z, st.zf2, inp, st.zero, out)
+    _eso_force_part(P.eso, st.zf2, inp, out)
     for j in range(n):
         q_c[j] = y[j] - ds.fhat[j]
         qd_c[j] = zj[j, 1]
@@ -596,7 +611,7 @@ def gravity_ekf_step(P, st, inp, k, h, out):
     n = y.shape[0]
     ekf_x = st.ekf.x
     if k == 0:
-        _start_eso(st.z, st.zf2, inp)
+        _start_force_part(st.zf2, inp)
         for j in range(n):
             ekf_x[j] = y[j]
             ekf_x[n + j] = inp.v0[j]
@@ -605,7 +620,7 @@ def gravity_ekf_step(P, st, inp, k, h, out):
     for j in range(n):
         q_c[j] = ekf_x[j]
     model_wall_force(inp.p_m, inp.wm, q_c, out.f_model)
-    _eso_steps(P.eso, st.z, st.zf2, inp, st.zero, out)
+    _eso_force_part(P.eso, st.zf2, inp, out)
     code = _ekf(P.ekf, st.ekf, inp.p_m, inp.wm, y, inp.x3m, inp.fm, st.zf2,
                 q_c, st.tau_meas, st.tau_ext)
     if code != ST_OK:

@@ -14,8 +14,9 @@ call the compiled estimator functions unchanged (`nb_eso_step`, `nb_jump_hold_st
 threshold``, the thresholds of ``[jump_hold]`` and ``[estimator_assumptions]`` for all).
 
 ``jump_hold`` and ``gravity_ekf`` estimate the force-sensor fault with the force part (38)
-of the paper's ESO at their own angle estimate (`nb_eso_step`, whose encoder part then runs
-with a zero model input and is not used), as the kernel did before the interface.
+of the paper's ESO at their own angle estimate (`nb_eso_force_step`: the force part alone,
+which reads nothing of the encoder part; until the nineteenth stop of issue 10 the whole
+`nb_eso_step` ran, its encoder part with a zero model input and unused).
 """
 
 from __future__ import annotations
@@ -56,9 +57,7 @@ class JumpHoldParams(NamedTuple):
 
 class JumpHoldState(NamedTuple):
     det: DetectorState  # the observer's own state
-    z: np.ndarray  # (n, 3) the ESO's encoder part (run with zero model input, unused)
     zf2: np.ndarray  # (3,) force-fault estimate (38)
-    zero: np.ndarray  # (n,) zeros: the ESO's model input
     q_c: np.ndarray  # (n,) scratch
     qd_c: np.ndarray
     acc: np.ndarray
@@ -73,9 +72,7 @@ class EkfEstParams(NamedTuple):
 
 class EkfEstState(NamedTuple):
     ekf: EkfState  # the EKF's own state (covariance reset by make; x set at k = 0)
-    z: np.ndarray  # (n, 3) the ESO's encoder part (unused)
-    zf2: np.ndarray  # (3,)
-    zero: np.ndarray  # (n,)
+    zf2: np.ndarray  # (3,) force-fault estimate (38)
     q_c: np.ndarray  # (n,) scratch
     tau_meas: np.ndarray  # (n,)
     tau_ext: np.ndarray  # (n,)
@@ -129,7 +126,7 @@ def _make_jump_hold(ctx: EstimatorContext):
     det = detector_params(ctx)
     _, det_state = make_detector(JumpHoldGains(), 0.0, ctx.h, n)
     return JumpHoldParams(eso_discrete(ctx), det), JumpHoldState(
-        det_state, z((n, 3)), z(3), z(n), z(n), z(n), z(n), z(3))
+        det_state, z(3), z(n), z(n), z(n), z(3))
 
 
 def _make_ekf(ctx: EstimatorContext):
@@ -143,8 +140,7 @@ def _make_ekf(ctx: EstimatorContext):
     # covariance only: the step sets the EKF's state from the first readings (k = 0)
     reset(ekf_state, np.zeros(n), np.zeros(n), np.deg2rad(ek.fault_prior_deg) ** 2)
     params = EkfEstParams(ekf_params, eso_discrete(ctx), detector_params(ctx))
-    state = EkfEstState(ekf_state, z((n, 3)), z(3), z(n),
-                        z(n), z(n), z(n))
+    state = EkfEstState(ekf_state, z(3), z(n), z(n), z(n))
     return params, state
 
 

@@ -56,6 +56,8 @@ __all__ = [
     "LeakageGains",
     "MODEL_STATES",
     "discretise_eso",
+    "nb_eso_encoder_step",
+    "nb_eso_force_step",
     "nb_eso_step",
     "nb_leakage_step",
 ]
@@ -156,12 +158,20 @@ def discretise_eso(g: EsoGains, lg: LeakageGains, h: float) -> EsoDiscrete:
 
 @jit
 def nb_eso_step(P, z, zf2, y, acc, fm, f_model):
-    """Advance the ESO by one step h (exact ZOH).
+    """Advance the ESO by one step h (exact ZOH): its encoder part (13) and its force part
+    (38), which do not read each other's state.
 
     z: (n, 3) [x1_hat, x2_hat, xf1_hat] per joint; zf2: (3,) force-fault estimate;
     y: (n,) encoder reading; acc: (n,) model acceleration incl. M^-1 J^T (F_m - xf2_hat);
     fm: (3,) measured force; f_model: (3,) K_e pen(fk(x1_hat)) n at the step start.
     """
+    nb_eso_encoder_step(P, z, y, acc)
+    nb_eso_force_step(P, zf2, fm, f_model)
+
+
+@jit
+def nb_eso_encoder_step(P, z, y, acc):
+    """The encoder part (13) of `nb_eso_step`: z (n, 3), y and acc (n,)."""
     n = z.shape[0]
     for j in range(n):
         a0 = z[j, 0]
@@ -170,6 +180,11 @@ def nb_eso_step(P, z, zf2, y, acc, fm, f_model):
         for r in range(3):
             z[j, r] = (P.Phi[j, r, 0] * a0 + P.Phi[j, r, 1] * a1 + P.Phi[j, r, 2] * a2
                        + P.Gam[j, r, 0] * y[j] + P.Gam[j, r, 1] * acc[j])
+
+
+@jit
+def nb_eso_force_step(P, zf2, fm, f_model):
+    """The force part (38) of `nb_eso_step`: zf2, fm, f_model (3,)."""
     for k in range(3):
         target = fm[k] - f_model[k]  # xf2_hat value that makes F_m_hat = F_m
         e0 = zf2[k] - target
