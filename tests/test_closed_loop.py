@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from hydroftc import load_scenario, simulate
+from hydroftc._jit import unlikely
 
 
 def _rms_deg(ds, variant, t0):
@@ -74,6 +75,39 @@ def test_compiled_code_has_no_vectorized_loops(fault_free_case1):
     assert re.search(r"^define .*_scale_add", _optimized_ir(ours), re.M)
     assert "vector.body" not in _optimized_ir(ours)
     assert "vector.body" in _optimized_ir(plain)
+
+
+def _first_positive_hinted(a):
+    for i in range(a.shape[0]):
+        if unlikely(a[i] > 0.0):
+            return i
+    return -1
+
+
+def _first_positive(a):
+    for i in range(a.shape[0]):
+        if a[i] > 0.0:
+            return i
+    return -1
+
+
+def test_unlikely_gives_its_branch_a_low_weight_and_changes_no_value():
+    """`hydroftc._jit.unlikely` (the kernel's failure and first-sample branches): compiled,
+    its branch gets LLVM branch weights that make it cold (``llvm.expect`` lowered, none
+    left in the code), one weight more than the same function without it has; the values
+    are the same; called from Python it returns its argument."""
+    from hydroftc._jit import jit
+
+    hinted, plain = jit(_first_positive_hinted), jit(_first_positive)
+    for a in (np.array([-1.0, 0.0, 2.0, 3.0]), np.array([-1.0, np.nan]), np.zeros(0)):
+        assert hinted(a) == plain(a) == _first_positive_hinted(a)
+    assert unlikely(True) is True and unlikely(False) is False
+    ir_hinted, ir_plain = _optimized_ir(hinted), _optimized_ir(plain)
+    assert "llvm.expect" not in ir_hinted
+    assert ir_hinted.count("branch_weights") == ir_plain.count("branch_weights") + 1
+    weights = [(int(a), int(b)) for a, b in
+               re.findall(r'!"branch_weights", !"expected", i32 (\d+), i32 (\d+)', ir_hinted)]
+    assert any(b > 100 * a for a, b in weights), weights
 
 
 def _entry(a, k):

@@ -141,12 +141,13 @@ from pathlib import Path
 
 import llvmlite.binding as llvm
 import llvmlite.ir as llvmir
-from numba.core import config, types
+from numba.core import cgutils, config, types
 from numba.core.codegen import JITCodeLibrary
 from numba.core.compiler_lock import global_compiler_lock
 from numba.core.registry import CPUDispatcher
 from numba.core.target_extension import get_local_target
 from numba.core.types.functions import BaseFunction
+from numba.extending import intrinsic, overload
 
 
 @functools.cache
@@ -400,6 +401,39 @@ jit_plugin = decorator(_nrt=True)
 jit_parallel = decorator(parallel=True, _nrt=True)
 # ``jit`` without the CPython wrapper (module docstring)
 jit_stage = decorator(StageDispatcher, no_cpython_wrapper=True, _nrt=False)
+
+
+
+@intrinsic
+def _expect_false(typingctx, cond):
+    """``cond``, which LLVM is told is almost always false (``llvm.expect``): its branch's
+    code goes after the hot path (block placement), out of the way of the instruction
+    cache."""
+    if not isinstance(cond, types.Boolean):
+        return None
+
+    def codegen(context, builder, signature, args):
+        i1 = llvmir.IntType(1)
+        fn = cgutils.get_or_insert_function(builder.module, llvmir.FunctionType(i1, [i1, i1]),
+                                            "llvm.expect.i1")
+        return builder.call(fn, [args[0], llvmir.Constant(i1, 0)])
+
+    return types.boolean(cond), codegen
+
+
+def unlikely(cond):
+    """``if unlikely(failed):`` for a branch that a run takes at most once (a failure, the
+    first sample): in compiled code `_expect_false` (inlined, numba's ``overload``), so
+    LLVM lays the branch's code out after the hot path; called from Python, ``cond``."""
+    return cond
+
+
+@overload(unlikely, inline="always")
+def _unlikely_compiled(cond):
+    if isinstance(cond, types.Boolean):
+        return lambda cond: _expect_false(cond)
+    return None
+
 
 KERNEL_BUILDS = ("run", "compile")
 KERNEL_BUILD = os.environ.get("HYDROFTC_KERNEL_BUILD", "run")

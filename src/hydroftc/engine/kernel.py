@@ -63,7 +63,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import prange
 
-from hydroftc._jit import jit, jit_alloc, jit_inline, jit_loop, jit_parallel, jit_stage
+from hydroftc._jit import jit, jit_alloc, jit_inline, jit_loop, jit_parallel, jit_stage, unlikely
 from hydroftc._linalg import cholesky_apply, cholesky_factor
 from hydroftc._trig import tanh_tab
 from hydroftc.control.fbsmc import nb_sign
@@ -449,7 +449,7 @@ def paper_eso_step(P, st, inp, k, h, out):
     q_c = st.q_c
     qd_c = st.qd_c
     n = z.shape[0]
-    if k == 0:
+    if unlikely(k == 0):
         _start_eso(z, zf2, inp)
     ms = P.model_state[0]
     for j in range(n):
@@ -462,7 +462,8 @@ def paper_eso_step(P, st, inp, k, h, out):
         else:
             q_c[j] = z[j, 0]
             qd_c[j] = z[j, 1]
-    if not _model_accel(inp.p_m, inp.wm, q_c, qd_c, inp.x3m, inp.fm, zf2, st.f_net, st.acc):
+    if unlikely(not _model_accel(inp.p_m, inp.wm, q_c, qd_c, inp.x3m, inp.fm, zf2, st.f_net,
+                                 st.acc)):
         return ST_MASS
     for j in range(n):
         q_c[j] = z[j, 0]
@@ -540,7 +541,7 @@ def _ekf_model(ekf, ekf_st, p_m, wm, full):
             for i in range(n):
                 rhs[i] = u[i] - wm[oh + i] - damp[i] * qdb[i]
             cholesky_apply(LM, rhs, acc)
-            if k == 0:
+            if unlikely(k == 0):
                 if m == 0:
                     for i in range(n):
                         a0[i] = acc[i]
@@ -574,7 +575,7 @@ def jump_hold_step(P, st, inp, k, h, out):
     zj = ds.zj
     y = inp.y
     n = y.shape[0]
-    if k == 0:
+    if unlikely(k == 0):
         _start_force_part(st.zf2, inp)
         for j in range(n):
             zj[j, 0] = y[j]
@@ -588,8 +589,8 @@ def jump_hold_step(P, st, inp, k, h, out):
     for j in range(n):
         q_c[j] = y[j] - ds.fhat[j]
         qd_c[j] = zj[j, 1]
-    if not _model_accel(inp.p_m, inp.wm, q_c, qd_c, inp.x3m, inp.fm, st.zf2, st.f_net,
-                        st.acc):
+    if unlikely(not _model_accel(inp.p_m, inp.wm, q_c, qd_c, inp.x3m, inp.fm, st.zf2,
+                                 st.f_net, st.acc)):
         return ST_MASS
     nb_jump_hold_step(P.det, ds, y, st.acc)
     for j in range(n):
@@ -610,7 +611,7 @@ def gravity_ekf_step(P, st, inp, k, h, out):
     y = inp.y
     n = y.shape[0]
     ekf_x = st.ekf.x
-    if k == 0:
+    if unlikely(k == 0):
         _start_force_part(st.zf2, inp)
         for j in range(n):
             ekf_x[j] = y[j]
@@ -623,7 +624,7 @@ def gravity_ekf_step(P, st, inp, k, h, out):
     _eso_force_part(P.eso, st.zf2, inp, out)
     code = _ekf(P.ekf, st.ekf, inp.p_m, inp.wm, y, inp.x3m, inp.fm, st.zf2,
                 q_c, st.tau_meas, st.tau_ext)
-    if code != ST_OK:
+    if unlikely(code != ST_OK):
         return code
     for j in range(n):
         out.q[j] = ekf_x[j]
@@ -668,7 +669,7 @@ def passthrough_step(P, st, inp, k, h, out):
     encoder and force faults. ``out.f_model``: the model wall force at the first reading
     (what the kernel reported before the estimator interface). Returns a `Status` code."""
     n = inp.y.shape[0]
-    if k == 0:
+    if unlikely(k == 0):
         model_wall_force(inp.p_m, inp.wm, inp.y, st.f_model)
     for j in range(n):
         out.q[j] = inp.y[j]
@@ -847,7 +848,7 @@ def _state_in_bounds(p, wp, x):
 def _check_state(p, wp, x, status, t_fail, step, dt):
     """Physical-bounds check after a plant step: `_state_in_bounds`, and `_report_state`
     only when that fails."""
-    if not _state_in_bounds(p, wp, x):
+    if unlikely(not _state_in_bounds(p, wp, x)):
         _report_state(p, wp, x, status, t_fail, step, dt)
 
 
@@ -875,7 +876,7 @@ def _report_state(p, wp, x, status, t_fail, step, dt):
                     status[STATUS_INDEX] = c * n + j
     if wp[int(p[W_FLAG])] != 0.0:
         status[STATUS_CODE] = ST_MASS
-    if status[STATUS_CODE] != ST_OK:
+    if unlikely(status[STATUS_CODE] != ST_OK):
         status[STATUS_STEP] = step + 1
         t_fail[0] = (step + 1) * dt
 
@@ -1044,7 +1045,7 @@ def run_loop(inp, buf, step0, step1, row0):
             fd_on = _references(traj, traj_counts, mode, t, sig, ax)
             _sense(sense_in, sense_buf, kc, t, h, fd_on, y, fm, f1, f2)
             _actuator_states(p_m, pm, x3m)
-            if first:
+            if unlikely(first):
                 _start_loop(mode, sig, lev, zl, q_ref, v0)
             # ---- estimate (the variant's estimator; plant truth only for oracles) -------
             _levant(lev, y, h, line_gains, qd_m)
@@ -1065,7 +1066,7 @@ def run_loop(inp, buf, step0, step1, row0):
             else:
                 code = ST_ESTIMATOR
             # ---- end of estimator dispatch ----
-            if code != ST_OK:
+            if unlikely(code != ST_OK):
                 _fail(status, t_fail, code, step, t)
                 break
             # ---- reconfigure ------------------------------------------------------------
@@ -1074,7 +1075,7 @@ def run_loop(inp, buf, step0, step1, row0):
             if mode == MODE_TASK:
                 code = _outer_loop(imp, imp_st, p_m, wm, cfg, st, h, sig, ax, mem, scr, scr3,
                                    ik_A, ik_L)
-                if code != ST_OK:
+                if unlikely(code != ST_OK):
                     _fail(status, t_fail, code, step, t)
                     break
             # ---- end of outer loop ----
@@ -1089,7 +1090,7 @@ def run_loop(inp, buf, step0, step1, row0):
             break
         _plant_step(p_plant, wp, x, u, dt)
         _check_state(p_plant, wp, x, status, t_fail, step, dt)
-        if status[STATUS_CODE] != ST_OK:
+        if unlikely(status[STATUS_CODE] != ST_OK):
             break
         ctrl_phase += 1
         if ctrl_phase == ctrl_every:

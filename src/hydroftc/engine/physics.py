@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, unlikely
 from .._trig import add_small_angle, cos_sin_tab
 from ..model.arm import (
     L_A,
@@ -235,9 +235,9 @@ def _cos_sin_near(th, d, c0, s0):
     """``cos(th), sin(th)`` for ``th = th0 + d`` from ``c0, s0 = cos(th0), sin(th0)``: angle
     addition (`hydroftc._trig.add_small_angle`) when ``|d| <= NEAR_STEP``, else the table's
     (`hydroftc._trig.cos_sin_tab`)."""
-    if abs(d) <= NEAR_STEP:
-        return add_small_angle(c0, s0, d)
-    return cos_sin_tab(th)
+    if unlikely(not abs(d) <= NEAR_STEP):  # (a nan d too) a step far larger than RK4's
+        return cos_sin_tab(th)
+    return add_small_angle(c0, s0, d)
 
 
 @jit
