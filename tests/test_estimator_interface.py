@@ -216,8 +216,8 @@ def test_the_generic_kernel_runs_a_plugin_like_the_generated_one():
 def test_the_kernels_of_one_structure_share_its_stage_module():
     """`codegen.generated_kernel`: the bundled set with the task-mode outer loop is the
     structure's stage module itself; any other set or mode is a loop module over it, which
-    defines only the loop functions, `_plant_views` and `_fits_joint_count` (the stages
-    that take the set's whole input and buffer types) and takes every other name it reads from the stage
+    defines only the loop functions and `_plant_views` (the stage that takes the set's
+    whole input and buffer types) and takes every other name it reads from the stage
     module (the same objects: their compiled code is shared). Nothing is compiled here."""
     setup_p = build_setup(load_scenario("case1"), t_end=0.01).inputs["ftc_paper"].p
     stages = codegen.generated_kernel(setup_p)
@@ -230,8 +230,7 @@ def test_the_kernels_of_one_structure_share_its_stage_module():
         assert mod.STAGES_MODULE == stages.__name__ and mod.OUTER_LOOP is outer
         own = {k for k, v in vars(mod).items()
                if getattr(v, "__module__", None) == mod.__name__}
-        loop_functions = {"run_loop", "_plant_views", "_fits_joint_count", "run_batch",
-                          "run_kernel"}
+        loop_functions = {"run_loop", "_plant_views", "run_batch", "run_kernel"}
         assert own <= loop_functions | {k for k in own if k.startswith("_plugin_step_")}, own
         assert loop_functions <= own
         shared = [k for k, v in vars(mod).items() if getattr(stages, k, None) is v]
@@ -341,7 +340,7 @@ def test_a_kernel_with_fewer_estimators_gives_the_same_run(monkeypatch):
     a = simulate(sc, estimators=K.ESTIMATOR_SET)  # the full set, in any build
     # the second kernel of the arm compiles its loop only: its stages and physics are the
     # first one's (one stage module per structure; none compiled here on a warm cache), but
-    # for _plant_views and _fits_joint_count, which take the whole input and buffer tuples
+    # for _plant_views, which takes the whole input and buffer tuples
     # (their estimator tuples' types are the set's)
     compiled = []
 
@@ -359,7 +358,7 @@ def test_a_kernel_with_fewer_estimators_gives_the_same_run(monkeypatch):
 
     with numba_event.install_listener("numba:compile", Compiles()):
         b = simulate(sc)  # "used": paper_eso only
-    assert set(compiled) <= {"run_loop", "_plant_views", "_fits_joint_count"}, compiled
+    assert set(compiled) <= {"run_loop", "_plant_views"}, compiled
     for v in a.data_vars:
         np.testing.assert_array_equal(a[v].values, b[v].values)
     with pytest.raises(KeyError, match="gravity_ekf"):

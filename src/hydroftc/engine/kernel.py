@@ -952,7 +952,7 @@ def _fail(status, t_fail, code, step, t):
 def run_loop(inp, buf, step0, step1, row0):
     """Run plant steps ``step0 <= step < step1`` of ``config[C_STEPS]``; returns rows saved,
     or -1 without running when the buffers do not fit the kernel's joint count
-    (`_fits_joint_count`; `run_kernel` raises then).
+    (`_plant_views`; `run_kernel` raises then).
 
     All loop state lives in `buf` (and noise depends on the step index only), so a run can
     be split into chunks (progress reporting) without changing a single sample. Every
@@ -1034,8 +1034,8 @@ def run_loop(inp, buf, step0, step1, row0):
     # joints and folds the row offsets (250 of 4450 instructions a case-1 step,
     # docs/performance.md); in the generic kernel the buffers' own
     n = N_JOINTS if N_JOINTS > 0 else u.shape[0]
-    p_plant, wp, x, sense_in, sense_buf, plant_fits = _plant_views(inp, buf, n)
-    if not (plant_fits and _fits_joint_count(inp, buf, n)):
+    p_plant, wp, x, sense_in, sense_buf, fits = _plant_views(inp, buf, n)
+    if unlikely(not fits):
         return -1
     for step in range(step0, min(step1, n_steps + 1)):
         first = step == 0
@@ -1103,13 +1103,23 @@ def run_loop(inp, buf, step0, step1, row0):
 
 
 @jit_stage
-def _fits_joint_count(inp, buf, n):
-    """Whether every joint dimension of the loop's buffers but the plant's (`_plant_views`
-    checks those) and of the FBSMC gains is n, and every Cartesian one 3; the estimators'
-    own arrays are not checked. After `run_loop` for the reason `_plant_views` gives."""
+def _plant_views(inp, buf, n):
+    """The plant's side of the loop, taken out of `inp` and `buf` once: its parameters and
+    work, its state, and the sensors' views (only the sense, plant-step, check, save and
+    oracle stages get them); and whether every joint dimension of the loop's buffers and
+    of the FBSMC gains is n and every Cartesian one 3 (the estimators' own arrays are not
+    checked). One stage for both: a second stage over the whole input and buffer types
+    cost about 1.5 s of a cold case-1 compile (docs/performance.md). After `run_loop`, so that
+    each loop module has its own: it takes the whole input and buffer types of its
+    estimator set, which with a plug-in name the plug-in's module, and numba's cache index
+    of a stage module's function is read whole by every kernel over that module (a
+    process without the plug-in could not read it: ModuleNotFoundError)."""
+    sb = buf.sense
     ei = buf.est_in
     eo = buf.est_out
-    return (buf.u.shape[0] == n and ei.u.shape[0] == n and buf.pm.shape[0] == 2 * n
+    fits = (buf.x.shape[0] == 4 * n and sb.x.shape[0] == 4 * n and sb.pm.shape[0] == 2 * n
+            and sb.fp.shape[0] == 2 * n
+            and buf.u.shape[0] == n and ei.u.shape[0] == n and buf.pm.shape[0] == 2 * n
             and ei.pm.shape[0] == 2 * n and buf.zl.shape[0] == n and buf.lev.shape[0] == n
             and buf.mem.shape[1] == n and buf.sig.shape[1] == n and buf.scr.shape[1] == n
             and inp.fb.shape[0] == n and ei.y.shape[0] == n and ei.qd_lev.shape[0] == n
@@ -1119,20 +1129,6 @@ def _fits_joint_count(inp, buf, n):
             and eo.f2.shape[0] == 3 and eo.f_model.shape[0] == 3 and ei.fm.shape[0] == 3
             and buf.ax.shape[1] == 3 and buf.scr3.shape[1] == 3 and buf.ik_A.shape[0] == n
             and buf.ik_A.shape[1] == n and buf.ik_L.shape[0] == n and buf.ik_L.shape[1] == n)
-
-
-@jit_stage
-def _plant_views(inp, buf, n):
-    """The plant's side of the loop, taken out of `inp` and `buf` once: its parameters and
-    work, its state, and the sensors' views (only the sense, plant-step, check, save and
-    oracle stages get them), and whether their joint dimensions are those of n joints. After `run_loop`, so that each loop module has its own: it
-    takes the whole input and buffer types of its estimator set, which with a plug-in name
-    the plug-in's module, and numba's cache index of a stage module's function is read
-    whole by every kernel over that module (a process without the plug-in could not read
-    it: ModuleNotFoundError)."""
-    sb = buf.sense
-    fits = (buf.x.shape[0] == 4 * n and sb.x.shape[0] == 4 * n and sb.pm.shape[0] == 2 * n
-            and sb.fp.shape[0] == 2 * n)
     return inp.p, buf.wp, buf.x, inp.sense, sb, fits
 
 
