@@ -6,7 +6,7 @@ steps): `_references`; `_sense` (sensors (9) with faults and noise); `_actuator_
 Remark 1), the oracle fields (`_oracle_state`, oracle variants only) and the dispatch to
 the variant's estimator (a marked block of `run_loop`) (`hydroftc.estimation.interface`: a compiled
 ``step(params, state, inp, k, h, out)``; the bundled ones, `paper_eso_step` (the robust ESO
-(13)/(38), `nb_eso_step`), `jump_hold_step`, `gravity_ekf_step` and `passthrough_step`,
+(13)/(38): `nb_eso_encoder_step`, `nb_eso_force_step`), `jump_hold_step`, `gravity_ekf_step` and `passthrough_step`,
 are defined in this file because they call its physics); `_reconfigure` (the switch of
 Fig. 2); `_outer_loop` (PB-IC (2)-(3) and the inverse
 kinematics `_ik`, task mode); `_inner_controller` (FBSMC (27)-(31)) and the leakage ESO. Per
@@ -77,7 +77,7 @@ from hydroftc.engine.physics import _at, geometry, valve_command, x3_drift, x3_t
 from hydroftc.engine.status import Status
 from hydroftc.estimation.detector import nb_detector_step, nb_jump_hold_step
 from hydroftc.estimation.ekf import nb_ekf_begin, nb_ekf_step
-from hydroftc.estimation.eso import nb_eso_force_step, nb_eso_step, nb_leakage_step
+from hydroftc.estimation.eso import nb_eso_encoder_step, nb_eso_force_step, nb_leakage_step
 from hydroftc.estimation.levant import nb_levant_step_gains
 from hydroftc.faults import (
     SENSOR_ENCODER,
@@ -403,18 +403,18 @@ def model_wall_force(p_m, wm, q, out):
 
 @jit_inline
 def _eso_steps(eso, z, zf2, inp, acc, out):
-    """The shared part of the paper's ESO and the estimators that use its force part (38):
-    one step of (13)/(38) (`nb_eso_step`, with the model force ``out.f_model`` at the
-    estimator's angle estimate before the step), ``out.f2`` = the force-fault estimate."""
-    nb_eso_step(eso, z, zf2, inp.y, acc, inp.fm, out.f_model)
-    for k in range(3):
-        out.f2[k] = zf2[k]
+    """The paper's ESO: one step of (13)/(38) (`nb_eso_step`: the encoder part, then
+    `_eso_force_part`)."""
+    nb_eso_encoder_step(eso, z, inp.y, acc)
+    _eso_force_part(eso, zf2, inp, out)
 
 
 @jit_inline
 def _eso_force_part(eso, zf2, inp, out):
-    """The force part (38) of `_eso_steps` alone (it reads nothing of the encoder part):
-    the estimators that estimate the angles themselves."""
+    """The force part (38) alone (it reads nothing of the encoder part; also the part the
+    estimators that estimate the angles themselves run), with the model force
+    ``out.f_model`` at the estimator's angle estimate before the step; ``out.f2`` = the
+    force-fault estimate."""
     nb_eso_force_step(eso, zf2, inp.fm, out.f_model)
     for k in range(3):
         out.f2[k] = zf2[k]
