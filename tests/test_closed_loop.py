@@ -49,12 +49,14 @@ def _optimized_ir(dispatcher):
                    for cres in dispatcher.overloads.values())
 
 
-def test_compiled_code_has_no_vectorized_loops(fault_free_case1):
+def test_compiled_code_has_no_vectorized_loops(fault_free_case1, monkeypatch):
     """hydroftc compiles with LLVM's loop vectorizer off (`hydroftc._jit`, "No loop
     vectorizer"): the case-1 kernel's loop has no vector loop (the vectorizer names its
     blocks ``vector.body``), nor has a hydroftc ``jit`` function of a loop that numba's
-    default vectorizes; a plain numba function compiled after them still is vectorized,
-    so the switch is restored for the user's own code."""
+    default vectorizes, also where a NUMBA_ variable changed since numba last read the
+    environment (numba reloads its configuration at the start of that compile); a plain
+    numba function compiled after them still is vectorized, so the switch is restored for
+    the user's own code."""
     import numba as nb
     from numba.core import config
 
@@ -68,6 +70,7 @@ def test_compiled_code_has_no_vectorized_loops(fault_free_case1):
     before = config.LOOP_VECTORIZE
     ours, plain = jit(_scale_add), nb.njit(_scale_add)
     a, b = np.zeros(64), np.arange(64.0)
+    monkeypatch.setenv("NUMBA_LOOP_VECTORIZE", "1")  # numba's default, newly in the environment
     ours(a, b)
     plain(a, b)
     np.testing.assert_array_equal(a, 4.0 * b)

@@ -585,6 +585,9 @@ def test_a_kernel_stage_called_from_python_raises_instead_of_crashing():
 
 
 def test_kernel_compile_sets_the_opt_level_and_restores_it(monkeypatch):
+    """Also where a NUMBA_ variable changed since numba last read the environment: numba
+    reloads its configuration at the start of every compile (``config.reload_config``),
+    which must not put its own level back inside."""
     from numba.core import config
 
     from hydroftc import _jit
@@ -592,7 +595,9 @@ def test_kernel_compile_sets_the_opt_level_and_restores_it(monkeypatch):
     before = int(config.OPT)
     level = 0 if before != 0 else 1
     monkeypatch.setattr(_jit, "KERNEL_OPT", level)
+    monkeypatch.setenv("NUMBA_OPT", str(before))  # numba's level, newly in the environment
     with _jit.kernel_compile():
+        config.reload_config()  # what each numba compile inside does first
         assert int(config.OPT) == level
     assert int(config.OPT) == before
 

@@ -65,7 +65,11 @@ alternated rounds of 3-s runs, min of 5 each: 0.93-1.69 against 1.06-1.73 us, fa
 10 of them with the vectorizer off for the whole process, and against the previous code
 five of six (in the quiet ones 1.08 / 1.21 -> 0.95 / 0.94 us). Results are bit-identical:
 without fast-math the vectorizer may not reorder a floating-point sum, so it only ever
-copied loops.
+copied loops. numba reloads its configuration from the environment at the start of a
+compile where a NUMBA_ variable changed since its last reload (a test's ``setenv``, a
+user's ``os.environ``), which put the vectorizer back on for that compile, and numba's
+level back for a ``kernel_compile``: found as a test that failed after another had
+changed the environment; both now reload before they set numba's value.
 
 **One signature per call type** (the "compile" build). numba types a constant argument of a
 call from compiled code as a literal (``Literal[int](3)``) and compiles the callee once per
@@ -185,6 +189,10 @@ def scalar_loops():
     re-entrant compiler lock is held, as every numba compile holds it). Module docstring,
     "No loop vectorizer"."""
     with global_compiler_lock:
+        # numba reloads its configuration from the environment at the start of a compile
+        # (``CompilerBase``) where a NUMBA_ variable changed since its last reload, which
+        # would put the default back in here: reloaded first, that reload finds no change
+        config.reload_config()
         old = config.LOOP_VECTORIZE
         config.LOOP_VECTORIZE = 0
         try:
@@ -475,10 +483,14 @@ def kernel_compile():
     """Compile (or load from the cache) in here: numba's ``config.OPT`` is ``KERNEL_OPT``
     for the compiles that start inside (module docstring). One thread at a time: numba
     compiles one function at a time anyway."""
-    if KERNEL_OPT is None or KERNEL_OPT == int(config.OPT):
+    if KERNEL_OPT is None:
         yield
         return
     with _opt_lock:
+        config.reload_config()  # as in `scalar_loops`: no reload inside puts numba's back
+        if KERNEL_OPT == int(config.OPT):
+            yield
+            return
         old = config.OPT
         config.OPT = type(old)(KERNEL_OPT)
         try:
