@@ -145,13 +145,13 @@ def test_constant_arguments_compile_one_signature_in_the_compile_build(monkeypat
     monkeypatch.setattr(_jit, "KERNEL_BUILD", "compile")
     ours = _jit.jit(_entry)
     assert _caller_of(ours)(a) == 3.0
-    assert ours.signatures == [(nb.float64[::1], nb.int64)]
+    # compiled callers compile the twin (`hydroftc._jit`, "A twin for compiled callers")
+    assert ours.compiled_twin().signatures == [(nb.float64[::1], nb.int64)]
     monkeypatch.setattr(_jit, "KERNEL_BUILD", "run")
     ours_run, plain = _jit.jit(_entry_too), nb.njit(_entry)
     assert _caller_of(ours_run)(a) == 3.0 == _caller_of(plain)(a)
-    for disp in (ours_run, plain):
-        assert sorted(str(s[1]) for s in disp.signatures) == ["Literal[int](1)",
-                                                               "Literal[int](2)"]
+    for signatures in (ours_run.compiled_twin().signatures, plain.signatures):
+        assert sorted(str(s[1]) for s in signatures) == ["Literal[int](1)", "Literal[int](2)"]
 
 
 
@@ -281,6 +281,80 @@ def test_a_stage_gets_no_machine_code_and_its_callers_run_its_code(tmp_path, mon
     (name,) = [f.name for f in lib.get_defined_functions() if "affine" in f.name]
     assert lib.get_pointer_to_function(name) != 0 and not lib._without_machine_code
     assert "affine" in finalized
+
+
+_TWINNED = textwrap.dedent("""
+    from hydroftc._jit import jit
+
+
+    @jit
+    def square_plus(x):
+        return x * x + 1.0
+
+
+    @jit
+    def caller(x):
+        return square_plus(x) - square_plus(-2.0 * x)
+
+
+    @jit
+    def later_caller(x):
+        return 2.0 * square_plus(x)
+
+
+    @jit
+    def new_process_caller(x):
+        return square_plus(x) / 4.0
+""")
+_TWINNED_FROM_CACHE = textwrap.dedent("""
+    import sys
+    sys.path.insert(0, sys.argv[1])
+    import twinned as m
+    value = m.new_process_caller(2.0)
+    twin = m.square_plus.compiled_twin()
+    print(value, sum(twin.stats.cache_hits.values()), sum(twin.stats.cache_misses.values()),
+          len(m.square_plus.signatures))
+""")
+
+
+def test_a_function_only_compiled_code_calls_gets_no_cpython_wrapper(tmp_path, monkeypatch):
+    """A ``jit`` function that a compiled caller compiles goes to its twin (`hydroftc._jit`,
+    "A twin for compiled callers"): no CPython wrapper, no machine code of its own, its own
+    disk cache; the caller computes what Python does. Once Python has called the function,
+    a later compiled caller links that compile (the twin compiles nothing more); a new
+    process loads the twin from its cache (a hit) for a new caller, without compiling the
+    Python-callable dispatcher."""
+    import importlib
+
+    (tmp_path / "twinned.py").write_text(_TWINNED)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "twinned", raising=False)  # and gone again at teardown
+    m = importlib.import_module("twinned")
+
+    def square_plus(x):
+        return x * x + 1.0
+
+    assert m.caller(3.0) == square_plus(3.0) - square_plus(-6.0)
+    twin = m.square_plus.compiled_twin()
+    assert m.square_plus.signatures == [] and len(twin.signatures) == 1
+    lib = twin.overloads[twin.signatures[0]].library
+    assert lib._without_machine_code
+    assert not [f.name for f in lib.get_defined_functions() if "cpython" in f.name]
+    caller_lib = m.caller.overloads[m.caller.signatures[0]].library
+    assert [f.name for f in caller_lib.get_defined_functions() if "cpython" in f.name]
+    assert Path(twin._cache._cache_file._index_path).name.endswith("-compiled.nbi")
+    assert Path(twin._cache._cache_file._index_path).exists()
+
+    assert m.square_plus(3.0) == square_plus(3.0) and len(m.square_plus.signatures) == 1
+    misses = sum(twin.stats.cache_misses.values())
+    assert m.later_caller(3.0) == 2.0 * square_plus(3.0)
+    assert sum(twin.stats.cache_misses.values()) == misses and len(twin.signatures) == 1
+
+    out = subprocess.run([sys.executable, "-c", _TWINNED_FROM_CACHE, str(tmp_path)],
+                         capture_output=True, text=True, timeout=120, check=True).stdout
+    value, hits, new_misses, python_compiles = out.split()
+    assert float(value) == square_plus(2.0) / 4.0
+    assert (int(hits), int(new_misses), int(python_compiles)) == (1, 0, 0)
 
 
 _PURE_PYTHON_RUN = textwrap.dedent("""

@@ -252,9 +252,10 @@ def test_a_plugin_kernel_leaves_its_stage_module_cache_readable_without_the_plug
     loop = sys.modules[setup.loop.py_func.__module__]
     stages = sys.modules[loop.STAGES_MODULE]
 
-    def index(disp):
-        path = Path(disp._cache._cache_file._index_path)
-        return path.read_bytes() if path.exists() else b""
+    def index(disp):  # the function's index and its compiled twin's (`hydroftc._jit`)
+        twin = getattr(disp, "_twin", None)
+        paths = [Path(d._cache._cache_file._index_path) for d in (disp, twin) if d is not None]
+        return b"".join(path.read_bytes() for path in paths if path.exists())
 
     plugin_modules = [b"plugin_estimator", b"my_estimator"]
     assert any(m in index(loop._plant_views) for m in plugin_modules)

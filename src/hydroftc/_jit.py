@@ -4,15 +4,14 @@
 division in the inner loop; a division by zero shows up as a non-finite state, which the
 kernel reports); ``cache=True`` keeps later starts fast.
 
-``jit`` functions can be called from Python and from compiled code. ``jit_stage`` is for
-the kernel's stages (`hydroftc.engine.kernel`), which only compiled code calls: numba then
-builds no CPython wrapper for them, which is most of the cold compile of a function that
-takes named tuples of arrays (it would unbox and box every array). Measured on the cold
-case-1 compile with the estimator steps as real calls (the "compile" build below): 45 s
-with wrappers, 32-38 s without; `_save_row` alone 5.1 s -> 1.0 s. Calling a stage from Python raises a TypeError (without the guard it would crash
-the interpreter). Not used for the physics and the estimators' internals: measured, that
-made the compile slower (38 -> 45-50 s), as LLVM then inlines every function that has a
-single caller left and optimises much larger functions.
+``jit`` functions can be called from Python and from compiled code (a call from compiled
+code goes to the function's twin: "A twin for compiled callers" below). ``jit_stage`` is
+for the kernel's stages (`hydroftc.engine.kernel`), which only compiled code calls: numba
+then builds no CPython wrapper for them, which is most of the cold compile of a function
+that takes named tuples of arrays (it would unbox and box every array). Measured on the
+cold case-1 compile with the estimator steps as real calls (the "compile" build below): 45
+s with wrappers, 32-38 s without; `_save_row` alone 5.1 s -> 1.0 s. Calling a stage from
+Python raises a TypeError (without the guard it would crash the interpreter).
 
 **Kernel builds** (``HYDROFTC_KERNEL_BUILD``): ``"run"`` (default) inlines the bundled
 estimator steps into ``run_loop`` (numba IR) at numba's level (-O3 unless ``NUMBA_OPT``): the fastest loop.
@@ -110,6 +109,23 @@ instructions a step instead of 4435 and 19.5 L1i misses instead of 54.0
 ``ftc_best`` faster in all four rounds (0.543-0.568 against 0.577-0.624 us). Every result
 is bit-identical (docs/performance.md, "Eighteenth stop").
 
+**A twin for compiled callers.** numba compiles a function for a compiled caller as it
+does for Python: with a CPython wrapper (the unboxing and boxing of every argument and
+result), the library's module passes and its machine code, none of which the caller uses
+(it links the callee's LLVM module in and optimises it there). A `Dispatcher` sends a call
+from compiled code whose signature Python has not compiled to its `compiled_twin`: a
+`StageDispatcher` of the same function and options (no wrapper; no machine code, as a
+stage), made on first use, with a disk cache of its own (index ``<name>-compiled.nbi``:
+numba's cache does not key by the wrapper, and a cached entry without one would crash a
+Python call). A signature that Python compiled first (or loaded from the cache) serves
+compiled callers as before, so nothing compiles twice in that order; Python calling a
+signature that only the twin has compiles it again, with the wrapper (tests do, a run does
+not). ``run_loop`` (``jit_loop``) has no twin: ``run_batch`` links the compile that Python
+made, or loaded from the cache. Measured on machine 3 (cold first step of case 1, fresh
+caches, alternated): 15.4-17.4 s against 17.8-22.2 s in five rounds; the loop runs the
+same instructions (4171 a step against 4170) in the same time, and every result of both
+case studies is bit-identical (docs/performance.md, "Twentieth stop").
+
 **One typing per call type.** numba types every call site on its own: for ``a * b`` on two
 float64 it tries each template of ``operator.mul`` in turn (the NumPy ufunc rules first,
 which look up a ufunc loop before they find that no argument is an array) and builds an
@@ -145,7 +161,8 @@ from pathlib import Path
 
 import llvmlite.binding as llvm
 import llvmlite.ir as llvmir
-from numba.core import cgutils, config, types
+from numba.core import cgutils, config, sigutils, types
+from numba.core.caching import IndexDataCacheFile, NullCache
 from numba.core.codegen import JITCodeLibrary
 from numba.core.compiler_lock import global_compiler_lock
 from numba.core.registry import CPUDispatcher
@@ -354,9 +371,12 @@ class Dispatcher(CPUDispatcher):
     """numba's CPU dispatcher, compiling every signature under `scalar_loops` and
     `memo_call_types`; in the "compile" kernel build, one signature for a call from
     compiled code whatever constants it passes (module docstring, "One signature per call
-    type")."""
+    type"); a call from compiled code that Python has not compiled goes to the function's
+    `compiled_twin` (module docstring, "A twin for compiled callers")."""
 
     _stage = False
+    _twins = True  # False: compiled callers use this dispatcher's own compiles
+    _twin = None
 
     def compile(self, sig):
         stage = self.py_func.__qualname__ if self._stage else None
@@ -367,22 +387,53 @@ class Dispatcher(CPUDispatcher):
         if KERNEL_BUILD == "compile":
             args = [types.unliteral(a) for a in args]
             kws = {k: types.unliteral(v) for k, v in kws.items()}
+        if self._twins and self._can_compile:
+            _, folded = self.fold_argument_types(args, kws)
+            if tuple(folded) not in self.overloads:
+                return self.compiled_twin().get_call_template(args, kws)
         return super().get_call_template(args, kws)
+
+    def get_overload(self, sig):
+        """The compiled function of ``sig`` that a compiled caller links: this dispatcher's
+        where Python compiled it, else its twin's (as `get_call_template` chose)."""
+        args, _ = sigutils.normalize_signature(sig)
+        if self._twin is not None and tuple(args) not in self.overloads:
+            return self._twin.get_overload(sig)
+        return super().get_overload(sig)
+
+    def compiled_twin(self):
+        """The dispatcher of the same function and options without a CPython wrapper and
+        without machine code of its own (`StageDispatcher`), made on first use, with its
+        own disk cache (numba's cache does not key by the wrapper)."""
+        if self._twin is None:
+            twin = StageDispatcher(py_func=self.py_func, locals=self.locals,
+                                   targetoptions=dict(self.targetoptions,
+                                                      no_cpython_wrapper=True))
+            if not isinstance(self._cache, NullCache):
+                twin.enable_caching()
+                own = twin._cache._cache_file
+                twin._cache._cache_file = IndexDataCacheFile(
+                    own._cache_path, twin._cache._impl.filename_base + "-compiled",
+                    own._source_stamp)
+                _package_stamped(twin)
+            self._twin = twin
+        return self._twin
 
 
 class StageDispatcher(Dispatcher):
-    """A dispatcher without a CPython wrapper (``jit_stage``): compiled callers only, which
-    link its LLVM module in; its library gets no machine code of its own (module
-    docstring, "No machine code for a stage")."""
+    """A dispatcher without a CPython wrapper (``jit_stage``, and `Dispatcher.
+    compiled_twin`): compiled callers only, which link its LLVM module in; its library
+    gets no machine code of its own (module docstring, "No machine code for a stage")."""
 
     _stage = True
+    _twins = False
 
     def __call__(self, *args, **kwargs):
         raise TypeError(f"{self.py_func.__module__}.{self.py_func.__qualname__} is a "
                         "compiled stage: only compiled code can call it")
 
 
-def decorator(dispatcher=Dispatcher, **options):
+def decorator(dispatcher=Dispatcher, twins=True, **options):
     """What ``numba.njit(cache=True, nogil=True, error_model="numpy", **options)`` does
     (``numba.core.decorators._jit``), with `dispatcher` for numba's CPU dispatcher and the
     disk cache keyed by `package_hash`; with ``NUMBA_DISABLE_JIT`` the plain Python
@@ -395,6 +446,7 @@ def decorator(dispatcher=Dispatcher, **options):
         if config.DISABLE_JIT:
             return fn
         disp = dispatcher(py_func=fn, locals={}, targetoptions=dict(targetoptions))
+        disp._twins = disp._twins and twins
         disp.enable_caching()
         return _package_stamped(disp)
 
@@ -404,9 +456,9 @@ def decorator(dispatcher=Dispatcher, **options):
 jit = decorator(_nrt=False)
 jit_alloc = decorator(_nrt=True)
 jit_inline = decorator(inline="always", _nrt=False)
-jit_loop = decorator(_nrt=False)
+jit_loop = decorator(twins=False, _nrt=False)  # run_batch links the one Python compiled
 jit_plugin = decorator(_nrt=True)
-jit_parallel = decorator(parallel=True, _nrt=True)
+jit_parallel = decorator(twins=False, parallel=True, _nrt=True)
 # ``jit`` without the CPython wrapper (module docstring)
 jit_stage = decorator(StageDispatcher, no_cpython_wrapper=True, _nrt=False)
 
