@@ -122,9 +122,11 @@ compiled callers as before, so nothing compiles twice in that order; Python call
 signature that only the twin has compiles it again, with the wrapper (tests do, a run does
 not). ``run_loop`` (``jit_loop``) has no twin: ``run_batch`` links the compile that Python
 made, or loaded from the cache. Measured on machine 3 (cold first step of case 1, fresh
-caches, alternated): 15.4-17.4 s against 17.8-22.2 s in five rounds; the loop runs the
-same instructions (4171 a step against 4170) in the same time, and every result of both
-case studies is bit-identical (docs/performance.md, "Twentieth stop").
+caches, alternated): 15.2-16.6 s against 18.0-18.8 s in five rounds (`ftc_paper`,
+`ftc_best`); the loop runs 4153 instructions a step instead of 4170 (the callees' IR is
+optimised once, in ``run_loop``'s module) and was as fast or faster in nine alternated
+rounds; every result of both case studies is bit-identical (docs/performance.md,
+"Twentieth stop").
 
 **One typing per call type.** numba types every call site on its own: for ``a * b`` on two
 float64 it tries each template of ``operator.mul`` in turn (the NumPy ufunc rules first,
