@@ -326,6 +326,34 @@ def test_generic_hydraulics_match_model_hydraulics(rng):
     close(rates, nb_chamber_rates(hyd, i, 0.1, 0.0, -1.0, 0.0, hyd[i, 11]))
 
 
+def test_orifice_factors_are_the_tables_own_and_give_the_same_flows(rng):
+    """``p``'s orifice block (`layout.pack_params`, read by the valve terms instead of
+    C_d, w and rho) holds ``C_d w sqrt(2 / rho)`` of each row to the bit, so the engine's
+    valve flows equal the model's (which compute it from the columns) to the bit; a table
+    without hydraulics (rho = 0, the offline rigid-body engine) packs nan, without a
+    warning, as compiled code computed it before."""
+    import warnings
+
+    from hydroftc.engine.layout import P_ORIFICE
+    from hydroftc.model.hydraulics import H_CD, H_RHO, H_W, N_H, nb_valve_flows
+
+    arm, hyd, env = case("spatial6_cyl")
+    p = pack_params(arm, hyd, env)
+    o = int(p[P_ORIFICE])
+    n = hyd.shape[0]
+    for i in range(n):
+        assert p[o + i] == hyd[i, H_CD] * hyd[i, H_W] * np.sqrt(2.0 / hyd[i, H_RHO])
+    for _ in range(20):
+        x, u = random_state(rng, hyd)
+        for i in range(n):
+            p1, p2 = x[2 * n + i], x[3 * n + i]
+            assert physics.valve_flows(p, i, u[i], p1, p2) == nb_valve_flows(hyd, i, u[i], p1, p2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        p0 = pack_params(arm, np.zeros((n, N_H)), env)
+    assert np.isnan(p0[int(p0[P_ORIFICE]):int(p0[P_ORIFICE]) + n]).all()
+
+
 @pytest.mark.parametrize("name", ["paper", "paper_wall", "spatial6_cyl", "locked_mid"])
 def test_generic_plant_matches_model_plant(rng, name):
     arm, hyd, env = case(name)

@@ -825,22 +825,24 @@ def _plant_step(p, wp, x, u, dt):
 
 @jit_stage
 def _state_in_bounds(p, wp, x):
-    """Whether a plant state passes every check of `_check_state`: each entry finite
-    (``v - v == 0`` is False for inf and nan), joint angles in [q_min, q_max], pressures in
-    [p_min, p_max] (a comparison with nan is False, so ``not lo <= v <= hi`` catches it), and
-    the mass-matrix flag clear. One pass, no report: the step's common case."""
+    """Whether a plant state passes every check of `_check_state`: joint angles in
+    [q_min, q_max] and pressures in [p_min, p_max] (a comparison with nan is False, so
+    ``lo <= v <= hi`` fails for nan, and the pressure limits are finite: `ActuatorSpec`),
+    angles and velocities finite (the sum of ``v * 0`` is 0 only then: an infinite angle
+    passes infinite bounds), and the mass-matrix flag clear. One pass, no report: the
+    step's common case."""
     n = x.shape[0] // 4
     ok = wp[int(p[W_FLAG])] == 0.0
+    zero = 0.0  # inf * 0 and nan * 0 are nan
+    for k in range(2 * n):
+        zero += x[k] * 0.0
+    ok &= zero == 0.0
     for j in range(n):
         pmin = _hyd(p, j, H_PMIN)
         pmax = _hyd(p, j, H_PMAX)
         ok &= _hyd(p, j, H_QMIN) <= x[j] <= _hyd(p, j, H_QMAX)
-        ok &= x[n + j] - x[n + j] == 0.0
         ok &= pmin <= x[2 * n + j] <= pmax
         ok &= pmin <= x[3 * n + j] <= pmax
-        ok &= x[j] - x[j] == 0.0  # an infinite bound lets an infinite angle through
-        ok &= x[2 * n + j] - x[2 * n + j] == 0.0
-        ok &= x[3 * n + j] - x[3 * n + j] == 0.0
     return ok
 
 

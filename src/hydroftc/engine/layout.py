@@ -16,6 +16,8 @@ L_WIDTH + L_MASS]``-style expressions, never bare numbers.
     p[P_ACTIVE] ...    N: index of link i's joint in q, or -1 when locked
     p[P_DAMP]   ...    n: viscous friction of the active joints, N m s/rad (eq. (4), D qd)
     p[P_HYD]    ...    n rows x N_H: actuator table, columns `hydroftc.model.hydraulics.H_*`
+    p[P_ORIFICE] ...   n: orifice factor ``C_d w sqrt(2 / rho)`` of each valve (7), derived
+                       from the table's columns here (a sqrt and a division fewer per use)
     p[P_WALL]   ...    E_N: wall, entries `hydroftc.model.environment.E_*`
     p[P_BASE]   ...    12: base orientation (row-major 3x3) and origin, m
     p[P_GRAV]   ...    3: gravity in the base frame, m/s^2
@@ -58,11 +60,11 @@ import numpy as np
 from ..model.arm import L_A, L_CA, L_D, L_OFF, L_QLOCK, L_SA, L_WIDTH, W_WIDTH, SerialArm
 from ..model.arm import joint_damping as _joint_damping
 from ..model.environment import E_N, E_ON
-from ..model.hydraulics import H_KIND, H_PHI, H_QC, N_H
+from ..model.hydraulics import H_CD, H_KIND, H_PHI, H_QC, H_RHO, H_W, N_H
 
 __all__ = [
     "P_N", "P_NLINK", "P_LINK", "P_ACTIVE", "P_DAMP", "P_HYD", "P_WALL", "P_BASE", "P_GRAV",
-    "P_SIZE", "W_FRAME", "W_M", "W_LDL", "W_J", "W_H", "W_RHS", "W_QDD", "W_X", "W_V", "W_F",
+    "P_SIZE", "P_ORIFICE", "W_FRAME", "W_M", "W_LDL", "W_J", "W_H", "W_RHS", "W_QDD", "W_X", "W_V", "W_F",
     "W_TAU", "W_TAU_DIST", "W_K1", "W_K2", "W_K3", "W_K4", "W_XS", "W_Q", "W_QD", "W_TMP",
     "W_FLAG", "W_TRIG", "W_TRIG0", "W_SIZE", "P_HEADER", "WORK_BLOCKS", "pack_params",
     "make_work", "work_block", "work_views", "structure_entries", "structure_key",
@@ -104,7 +106,8 @@ W_FLAG = 30
 W_TRIG = 31
 W_TRIG0 = 32
 W_SIZE = 33  # len(w)
-P_HEADER = 34
+P_ORIFICE = 34
+P_HEADER = 35
 
 # (header entry, size as a function of n and N), in storage order
 WORK_BLOCKS: dict[str, tuple[int, object]] = {
@@ -144,6 +147,14 @@ def _snap_unit(v: np.ndarray) -> np.ndarray:
     return out
 
 
+def _orifice_factors(hyd: np.ndarray) -> np.ndarray:
+    """``C_d w sqrt(2 / rho)`` (n,) of the actuator table's valves, the order of operations of
+    the compiled code that read the three columns before (the same bits); nan for a table
+    without hydraulics (rho = 0: `hydroftc.engine.offline`), as that code computed."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return hyd[:, H_CD] * hyd[:, H_W] * np.sqrt(2.0 / hyd[:, H_RHO])
+
+
 def pack_params(arm: SerialArm, actuators: np.ndarray, wall: np.ndarray) -> np.ndarray:
     """The flat parameter array ``p`` of an arm, its actuator table and its wall.
 
@@ -172,6 +183,7 @@ def pack_params(arm: SerialArm, actuators: np.ndarray, wall: np.ndarray) -> np.n
         (P_ACTIVE, np.asarray(data.active, dtype=float)),
         (P_DAMP, _joint_damping(data)),
         (P_HYD, hyd.ravel()),
+        (P_ORIFICE, _orifice_factors(hyd)),
         (P_WALL, env),
         (P_BASE, base),
         (P_GRAV, np.asarray(data.gravity, dtype=float)),

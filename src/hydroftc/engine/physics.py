@@ -57,7 +57,6 @@ from ..model.hydraulics import (
     H_A1,
     H_A2,
     H_BETA,
-    H_CD,
     H_CLEAK,
     H_DPLAM,
     H_KIND,
@@ -71,11 +70,9 @@ from ..model.hydraulics import (
     H_QC,
     H_R1,
     H_R2,
-    H_RHO,
     H_UMAX,
     H_V10,
     H_V20,
-    H_W,
     KIND_ROTARY,
     N_H,
 )
@@ -88,6 +85,7 @@ from .layout import (
     P_LINK,
     P_N,
     P_NLINK,
+    P_ORIFICE,
     P_WALL,
     W_F,
     W_FLAG,
@@ -716,7 +714,7 @@ def valve_flows(p, i, u, p1, p2):
     """
     oh = int(p[P_HYD]) + i * N_H
     xv = _at(p, oh + H_KV) * _saturate(u, _at(p, oh + H_UMAX))
-    k = _orifice_factor(p, oh) * xv
+    k = _orifice_factor(p, i) * xv
     lam = _at(p, oh + H_DPLAM)
     ps = _at(p, oh + H_PS)
     pt = _at(p, oh + H_PT)
@@ -769,9 +767,9 @@ def x3_drift(p, i, q, qd):
 
 
 @jit
-def _orifice_factor(p, oh):
-    """``C_d w sqrt(2 / rho)`` of the valve flows (7) of the actuator row at ``oh``."""
-    return _at(p, oh + H_CD) * _at(p, oh + H_W) * np.sqrt(2.0 / _at(p, oh + H_RHO))
+def _orifice_factor(p, i):
+    """``C_d w sqrt(2 / rho)`` of the valve flows (7) of joint i (`layout.pack_params`)."""
+    return _at(p, int(p[P_ORIFICE]) + i)
 
 
 @jit
@@ -782,7 +780,7 @@ def x3_terms(p, i, q, qd, p1, p2, direction):
     """
     oh = int(p[P_HYD]) + i * N_H
     f, _, psi1, psi2 = x3_drift(p, i, q, qd)
-    k = _orifice_factor(p, oh) * _at(p, oh + H_KV)
+    k = _orifice_factor(p, i) * _at(p, oh + H_KV)
     lam = _at(p, oh + H_DPLAM)
     ps = _at(p, oh + H_PS)
     pt = _at(p, oh + H_PT)
@@ -813,7 +811,7 @@ def valve_command(p, i, num, psi1, psi2, p1, p2):
     whichever root is taken).
     """
     oh = int(p[P_HYD]) + i * N_H
-    c = _orifice_factor(p, oh)
+    c = _orifice_factor(p, i)
     lam = _at(p, oh + H_DPLAM)
     ps = _at(p, oh + H_PS)
     pt = _at(p, oh + H_PT)
