@@ -292,6 +292,15 @@ def test_generic_fused_model_terms(rng, name):
         rhs = (dxdq * x3 + arm.jacobian(q).T @ f - arm.inverse_dynamics(q, qd, np.zeros(n))
                - arm.joint_damping() * qd)
         close(out, np.linalg.solve(arm.mass_matrix(q), rhs))
+        # free motion (the kernel's choice for a zero force): the same numbers, to the bit,
+        # without the Jacobian
+        free = np.zeros(n)
+        physics.controller_terms(p, w, q, qd, vv, a, out)
+        physics.controller_terms_free(p, w, q, qd, vv, a, free)
+        assert np.array_equal(free, out)
+        physics.model_acceleration(p, w, q, qd, x3, np.zeros(3), out)
+        physics.model_acceleration_free(p, w, q, qd, x3, free)
+        assert np.array_equal(free, out)
 
 
 def test_ldl_flags_a_matrix_that_is_not_positive_definite():

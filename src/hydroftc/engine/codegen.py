@@ -68,7 +68,9 @@ ENTRY_POINTS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "_rhs_at_trig": (("4n", "n", "4n_out"), ("FLAG",)),
     "rk4_step": (("4n_inout", "n", "scalar"), ("FLAG",)),
     "controller_terms": (("n", "n", "n", "n", "n_out"), ("J",)),
+    "controller_terms_free": (("n", "n", "n", "n", "n_out"), ()),
     "model_acceleration": (("n", "n", "n", "3", "n_out"), ("FLAG",)),
+    "model_acceleration_free": (("n", "n", "n", "n_out"), ("FLAG",)),
 }
 
 

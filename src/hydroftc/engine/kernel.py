@@ -19,7 +19,8 @@ flat arrays: ``inp.p`` / ``buf.wp`` (plant parameters and work) and ``inp.p_m`` 
 `hydroftc.engine.codegen.generated_kernel` copies it into a module after the straight-line
 physics of an arm structure, dropping the block of generic physics imports marked below, so
 the same stages call the specialised functions (``rk4_step``, ``plant_outputs``,
-``controller_terms``, ``model_acceleration``, ``kinematics``, ``fk``, ``jacobian``,
+``controller_terms``, ``controller_terms_free``, ``model_acceleration``,
+``model_acceleration_free``, ``kinematics``, ``fk``, ``jacobian``,
 ``jacobian_dot_qd``, ``mass_matrix``, ``bias``). Every model evaluation of the estimators
 and the controller is a stage of this file for that reason: the inverse kinematics `_ik`
 and the EKF's model `_ekf_model` (the filter's algebra stays in `hydroftc.estimation.ekf`,
@@ -93,12 +94,14 @@ from hydroftc.model.hydraulics import H_A1, H_A2, H_PMAX, H_PMIN, H_QMAX, H_QMIN
 # ---- generic physics (a generated kernel replaces this block with its own functions) ----
 bias = _physics.bias
 controller_terms = _physics.controller_terms
+controller_terms_free = _physics.controller_terms_free
 fk = _physics.fk
 jacobian = _physics.jacobian
 jacobian_dot_qd = _physics.jacobian_dot_qd
 kinematics = _physics.kinematics
 mass_matrix = _physics.mass_matrix
 model_acceleration = _physics.model_acceleration
+model_acceleration_free = _physics.model_acceleration_free
 plant_outputs = _physics.plant_outputs
 rk4_step = _physics.rk4_step
 N_JOINTS = 0  # any joint count (a generated kernel states its arm's: `run_loop`)
@@ -366,7 +369,10 @@ def _model_accel(p_m, wm, q, qd, x3m, fm, zf2, f_net, out):
     (n,) rad/s^2 (eqs. (4)-(5)); False when M is not positive definite."""
     for k in range(3):
         f_net[k] = fm[k] - zf2[k]
-    model_acceleration(p_m, wm, q, qd, x3m, f_net, out)
+    if f_net[0] == 0.0 and f_net[1] == 0.0 and f_net[2] == 0.0:
+        model_acceleration_free(p_m, wm, q, qd, x3m, out)  # J^T f = 0: no Jacobian
+    else:
+        model_acceleration(p_m, wm, q, qd, x3m, f_net, out)
     return wm[int(p_m[W_FLAG])] == 0.0
 
 
@@ -781,13 +787,19 @@ def _inner_controller(p_m, wm, fb, cfg, st, h, first, sig, ax, mem, scr, pm, zl,
         s1v[j] = e2 + lam * e1
         acc[j] = sig[SIG_DX2D, j] - lam * e2  # x2s'
         tmp[j] = sig[SIG_X2D, j] - lam * e1  # x2s
-    controller_terms(p_m, wm, q_c, qd_c, tmp, acc, hvec)  # M x2s' + C x2s + G, and J
+    # M x2s' + C x2s + G, and J for J^T F_c unless F_c = 0 (free motion: no Jacobian)
+    free = F_c[0] == 0.0 and F_c[1] == 0.0 and F_c[2] == 0.0
+    if free:
+        controller_terms_free(p_m, wm, q_c, qd_c, tmp, acc, hvec)
+    else:
+        controller_terms(p_m, wm, q_c, qd_c, tmp, acc, hvec)
     oj = int(p_m[W_J])
     for j in range(n):
         tau_d = hvec[j] + delta_hat[j] - fb[j, FB_K1] * s1v[j] \
             - fb[j, FB_ETA1] * tanh_tab(s1v[j] / st[R_DELTA])
-        for k in range(3):
-            tau_d -= wm[oj + k * n + j] * F_c[k]
+        if not free:
+            for k in range(3):
+                tau_d -= wm[oj + k * n + j] * F_c[k]
         f_j, dxdq, psi1, psi2 = x3_drift(p_m, j, q_c[j], qd_c[j])
         x3d = tau_d / dxdq
         if first:

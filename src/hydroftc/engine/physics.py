@@ -998,12 +998,26 @@ def controller_terms(p, w, q, qd, v, a, out):
     The FBSMC's (30) with ``v = x2s`` and ``a = x2s'``; one call instead of `kinematics`,
     `jacobian` and `passivity_torque`. Uses TMP rows 0-2 and Q.
     """
+    _controller_terms(p, w, q, qd, v, a, out, True)
+
+
+@jit
+def controller_terms_free(p, w, q, qd, v, a, out):
+    """`controller_terms` without the Jacobian: for a zero end-effector force, whose
+    ``J^T F`` the FBSMC's (30) then does not need (free motion; the kernel's
+    `_inner_controller` picks it by the force)."""
+    _controller_terms(p, w, q, qd, v, a, out, False)
+
+
+@jit
+def _controller_terms(p, w, q, qd, v, a, out, with_jacobian):
     n = int(p[P_N])
     oq = int(p[W_Q])
     for i in range(n):
         w[oq + i] = q[i]
     kinematics(p, w, w[oq:oq + n])
-    jacobian(p, w)
+    if with_jacobian:
+        jacobian(p, w)
     passivity_torque(p, w, qd, v, a, out)
 
 
@@ -1015,6 +1029,20 @@ def model_acceleration(p, w, q, qd, x3, f, out):
     an end-effector force f (3,) N; ``J_a = dx_a/dq`` from `geometry`. Sets w's FLAG when M is
     not positive definite. Leaves M, J, H, RHS of (q, qd) in w.
     """
+    _model_acceleration(p, w, q, qd, x3, f, out, True)
+
+
+@jit
+def model_acceleration_free(p, w, q, qd, x3, out):
+    """`model_acceleration` for ``f = 0`` (free motion), without the Jacobian that only
+    ``J^T f`` needs; leaves M, H, RHS in w. The kernel's `_model_accel` picks it by the
+    force."""
+    _model_acceleration(p, w, q, qd, x3, x3, out, False)
+
+
+@jit
+def _model_acceleration(p, w, q, qd, x3, f, out, with_force):
+    """`model_acceleration`; ``with_force`` False: ``J^T f`` taken as 0 and f not read."""
     n = int(p[P_N])
     oq = int(p[W_Q])
     oqd = int(p[W_QD])
@@ -1028,10 +1056,13 @@ def model_acceleration(p, w, q, qd, x3, f, out):
     kinematics(p, w, w[oq:oq + n])
     mass_matrix(p, w)
     bias(p, w, w[oqd:oqd + n])
-    jacobian(p, w)
+    if with_force:
+        jacobian(p, w)
     for i in range(n):
         _, dxdq = geometry(p, i, q[i])
-        jtf = w[oj + i] * f[0] + w[oj + n + i] * f[1] + w[oj + 2 * n + i] * f[2]
+        jtf = 0.0
+        if with_force:
+            jtf = w[oj + i] * f[0] + w[oj + n + i] * f[1] + w[oj + 2 * n + i] * f[2]
         w[orhs + i] = dxdq * x3[i] + jtf - w[oh + i] - p[od + i] * qd[i]
     ldl_factor(p, w)
     ldl_solve(p, w, w[orhs:orhs + n], out)
