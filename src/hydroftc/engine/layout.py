@@ -64,10 +64,11 @@ from ..model.hydraulics import H_CD, H_KIND, H_PHI, H_QC, H_RHO, H_W, N_H
 
 __all__ = [
     "P_N", "P_NLINK", "P_LINK", "P_ACTIVE", "P_DAMP", "P_HYD", "P_WALL", "P_BASE", "P_GRAV",
-    "P_SIZE", "P_ORIFICE", "W_FRAME", "W_M", "W_LDL", "W_J", "W_H", "W_RHS", "W_QDD", "W_X", "W_V", "W_F",
-    "W_TAU", "W_TAU_DIST", "W_K1", "W_K2", "W_K3", "W_K4", "W_XS", "W_Q", "W_QD", "W_TMP",
-    "W_FLAG", "W_TRIG", "W_TRIG0", "W_SIZE", "P_HEADER", "WORK_BLOCKS", "pack_params",
-    "make_work", "work_block", "work_views", "structure_entries", "structure_key",
+    "P_SIZE", "P_ORIFICE", "W_FRAME", "W_M", "W_LDL", "W_J", "W_H", "W_RHS", "W_QDD", "W_X",
+    "W_V", "W_F", "W_TAU", "W_TAU_DIST", "W_K1", "W_K2", "W_K3", "W_K4", "W_XS", "W_Q",
+    "W_QD", "W_TMP", "W_FLAG", "W_TRIG", "W_TRIG0", "W_SIZE", "P_HEADER", "WORK_BLOCKS",
+    "pack_params", "make_work", "work_block", "work_views", "structure_entries",
+    "structure_key",
 ]
 
 # ---- header of p: each entry holds a size or an offset (an exact integer) ------------------
