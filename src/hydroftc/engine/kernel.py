@@ -230,6 +230,12 @@ def _hyd(p, j, col):
 
 
 @jit_stage
+def _nonzero3(v):
+    """Whether a 3-vector (a force, N) has an entry other than 0 (a nan counts as one)."""
+    return v[0] != 0.0 or v[1] != 0.0 or v[2] != 0.0
+
+
+@jit_stage
 def _wall_on(params):
     """Whether the environment of ``params`` (the plant's or the nominal model's) has a wall."""
     return _at(params, int(params[P_WALL]) + E_ON) != 0.0
@@ -277,7 +283,7 @@ def _sense(inp, buf, k, t, h, fd_on, y, fm, f1, f2):
     else:  # no wall: F = 0, which the plant leaves in its work (skips kinematics and fk)
         oF = int(inp.p[W_F])
         F = buf.wp[oF:oF + 3]
-    in_contact = F[0] != 0.0 or F[1] != 0.0 or F[2] != 0.0
+    in_contact = _nonzero3(F)
     nb_fault_values(inp.faults, buf.fault_state, t, h, fd_on, in_contact, f1, f2, buf.fp)
     keys = inp.noise_keys
     sig = inp.noise_sigma
@@ -369,7 +375,7 @@ def _model_accel(p_m, wm, q, qd, x3m, fm, zf2, f_net, out):
     (n,) rad/s^2 (eqs. (4)-(5)); False when M is not positive definite."""
     for k in range(3):
         f_net[k] = fm[k] - zf2[k]
-    if f_net[0] == 0.0 and f_net[1] == 0.0 and f_net[2] == 0.0:
+    if not _nonzero3(f_net):
         model_acceleration_free(p_m, wm, q, qd, x3m, out)  # J^T f = 0: no Jacobian
     else:
         model_acceleration(p_m, wm, q, qd, x3m, f_net, out)
@@ -788,7 +794,7 @@ def _inner_controller(p_m, wm, fb, cfg, st, h, first, sig, ax, mem, scr, pm, zl,
         acc[j] = sig[SIG_DX2D, j] - lam * e2  # x2s'
         tmp[j] = sig[SIG_X2D, j] - lam * e1  # x2s
     # M x2s' + C x2s + G, and J for J^T F_c unless F_c = 0 (free motion: no Jacobian)
-    free = F_c[0] == 0.0 and F_c[1] == 0.0 and F_c[2] == 0.0
+    free = not _nonzero3(F_c)
     if free:
         controller_terms_free(p_m, wm, q_c, qd_c, tmp, acc, hvec)
     else:
